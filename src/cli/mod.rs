@@ -1,0 +1,123 @@
+//! Command-line interface: one file per subcommand. The only place that knows about paths,
+//! progress bars, stdout and exit codes.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+use crate::config::Config;
+use crate::error::Outcome;
+
+pub mod decode;
+pub mod grid;
+pub mod inspect;
+pub mod map;
+pub mod simulate;
+
+/// Turn Velodyne drive recordings and lane-level HD maps into LiDAR road-segmentation datasets.
+///
+/// Results go to stdout (a table, or JSON with --json); logs and progress bars go to stderr.
+/// Exit codes: 0 ok, 1 error, 2 usage error, 3 finished but some data was skipped
+/// (the summary says what and why).
+#[derive(Debug, Parser)]
+#[command(name = "labeler", version, propagate_version = true)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug, -vvv trace).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+
+    /// Print the command's summary as one JSON object on stdout.
+    #[arg(long, global = true)]
+    pub json: bool,
+
+    /// Configuration file (TOML); any subset of the keys in labeler.toml.
+    /// Default: ./labeler.toml when it exists, else the built-in defaults.
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Show what a recording holds: topics, message types, counts, time span, and for Velodyne
+    /// data the sensor model, return mode, RPM, packets per rotation, rotations and dropped packets.
+    Inspect(inspect::InspectArgs),
+    /// Decode Velodyne data into one range image (.npy) and/or point cloud (.pcd) per rotation.
+    Decode(decode::DecodeArgs),
+    /// Lane-level HD maps (Lanelet2 OSM, GeoJSON): info, render, query.
+    #[command(subcommand)]
+    Map(map::MapCommand),
+    /// Map-derived ground-truth grid (road / not road / do-not-care) around one vehicle pose.
+    Grid(grid::GridArgs),
+    /// Simulate a town and a drive: a Lanelet2 map, a ROS 2 bag (MCAP) and per-point truth.
+    Simulate(simulate::SimulateArgs),
+}
+
+/// What every command gets besides its own arguments.
+#[derive(Debug, Clone)]
+pub struct Ctx {
+    pub json: bool,
+    pub verbose: u8,
+    pub config: Config,
+}
+
+/// A usage error found after parsing (bad combination of arguments): exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+pub fn init_logging(verbose: u8) {
+    let level = match verbose {
+        0 => log::LevelFilter::Warn,
+        1 => log::LevelFilter::Info,
+        2 => log::LevelFilter::Debug,
+        _ => log::LevelFilter::Trace,
+    };
+    let _ = env_logger::Builder::new()
+        .filter_level(level)
+        .format_timestamp(None)
+        .target(env_logger::Target::Stderr)
+        .try_init();
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
+    let config = Config::load(cli.config.as_deref())?;
+    let ctx = Ctx {
+        json: cli.json,
+        verbose: cli.verbose,
+        config,
+    };
+    match cli.command {
+        Command::Inspect(args) => inspect::run(args, &ctx),
+        Command::Decode(args) => decode::run(args, &ctx),
+        Command::Map(cmd) => map::run(cmd, &ctx),
+        Command::Grid(args) => grid::run(args, &ctx),
+        Command::Simulate(args) => simulate::run(args, &ctx),
+    }
+}
+
+/// A progress bar on stderr, hidden when stderr is not a terminal or logs are verbose.
+pub fn progress_bar(len: Option<u64>, what: &str, ctx: &Ctx) -> indicatif::ProgressBar {
+    use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+    let bar = match len {
+        Some(n) => ProgressBar::new(n),
+        None => ProgressBar::new_spinner(),
+    };
+    let template = if len.is_some() {
+        "{msg:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta}"
+    } else {
+        "{msg:>10} {spinner} {pos} {per_sec}"
+    };
+    if let Ok(style) = ProgressStyle::with_template(template) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_string());
+    if ctx.verbose > 0 {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    } else {
+        bar.set_draw_target(ProgressDrawTarget::stderr());
+    }
+    bar
+}

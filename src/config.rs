@@ -1,0 +1,100 @@
+//! One configuration tree with documented defaults. `labeler.toml` at the repository root
+//! lists every key with its default; a file given with `--config` may override any subset.
+//! Each stage owns its section's type; this file only assembles and checks them once.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("config {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("config {path}: [{section}] {message}")]
+    Invalid {
+        path: String,
+        section: &'static str,
+        message: String,
+    },
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Velodyne decoding and scan assembly.
+    pub decode: crate::sensor::velodyne::DecodeConfig,
+    /// HD map reading, classes and projection.
+    pub map: crate::map::MapConfig,
+    /// Ground-truth grids.
+    pub grid: crate::grid::GridConfig,
+    /// Simulator.
+    pub sim: crate::sim::SimConfig,
+}
+
+impl Config {
+    /// Load `path`, or `./labeler.toml` when `path` is None and that file exists, else defaults.
+    pub fn load(path: Option<&Path>) -> Result<Config, ConfigError> {
+        let default_path = Path::new("labeler.toml");
+        let path = match path {
+            Some(p) => p,
+            None if default_path.exists() => default_path,
+            None => return Ok(Config::default()),
+        };
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::from_toml(&text, &shown)
+    }
+
+    /// Parse and check a TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Range and unit checks, once, at load time.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let invalid = |section: &'static str| {
+            move |message: String| ConfigError::Invalid {
+                path: origin.to_string(),
+                section,
+                message,
+            }
+        };
+        self.decode.validate().map_err(invalid("decode"))?;
+        self.map.validate().map_err(invalid("map"))?;
+        self.grid.validate().map_err(invalid("grid"))?;
+        self.sim.validate().map_err(invalid("sim"))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let text = toml::to_string(&Config::default()).unwrap();
+        let back = Config::from_toml(&text, "test").unwrap();
+        assert_eq!(toml::to_string(&back).unwrap(), text);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected() {
+        let err = Config::from_toml("[decode]\nno_such_key = 1\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("no_such_key"), "{err}");
+    }
+}

@@ -1,0 +1,1 @@
+//! PCD writer (placeholder).

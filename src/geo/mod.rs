@@ -1,0 +1,1 @@
+//! Geodesy: one metric CRS for map and GNSS coordinates (PROJ).
