@@ -1,0 +1,50 @@
+//! Process-level tests: exit codes and the shape of outputs.
+
+use assert_cmd::Command;
+
+fn labeler() -> Command {
+    Command::cargo_bin("labeler").unwrap()
+}
+
+#[test]
+fn help_exits_zero_and_lists_subcommands() {
+    let out = labeler().arg("--help").output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for sub in ["inspect", "decode", "map", "grid", "simulate"] {
+        assert!(text.contains(sub), "--help does not mention {sub}:\n{text}");
+    }
+}
+
+#[test]
+fn usage_error_exits_two() {
+    let out = labeler().args(["inspect"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = labeler().args(["no-such-command"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn missing_input_exits_one_and_names_the_file() {
+    let out = labeler()
+        .args(["inspect", "/nonexistent/drive.mcap"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/drive.mcap"), "{err}");
+}
+
+#[test]
+fn bad_config_exits_one_and_names_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[decode]\nwrong_key = 3\n").unwrap();
+    let out = labeler()
+        .args(["--config", cfg.to_str().unwrap(), "inspect", "x.mcap"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("wrong_key") && err.contains("bad.toml"), "{err}");
+}
