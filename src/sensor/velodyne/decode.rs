@@ -1,0 +1,297 @@
+//! One packet → points: per-channel firing time, azimuth interpolation inside a block,
+//! calibration, range filter, return flags.
+
+use super::raw::{RawPacket, BLOCKS, CHANNELS};
+use super::scan::{Point, RETURN_LAST, RETURN_STRONGEST};
+use super::{Calibration, Model, ReturnFilter, ReturnMode};
+
+const HOUR_NS: i64 = 3_600_000_000_000;
+const CDEG_TO_RAD: f32 = std::f32::consts::PI / 18000.0;
+/// Block-to-block azimuth steps above this (0.01°) are not a rotation (corrupt or a jump):
+/// the previous step is used instead. 10° per block would be > 15 000 RPM.
+const MAX_BLOCK_STEP_CDEG: u16 = 1000;
+
+#[derive(Debug, Clone, Copy)]
+struct Laser {
+    cos_vert: f32,
+    sin_vert: f32,
+    rot_cdeg: f32,
+    dist_correction_m: f32,
+    vert_offset_m: f32,
+    horiz_offset_m: f32,
+}
+
+/// Precomputed tables for one model + calibration + range filter.
+#[derive(Debug, Clone)]
+pub(crate) struct Decoder {
+    pub(crate) model: Model,
+    lasers: Vec<Laser>,
+    /// Range-image row (elevation rank, 0 = highest) of each laser id.
+    pub(crate) ring_of_laser: Vec<u8>,
+    /// Elevation of each row, degrees, row 0 highest.
+    pub(crate) row_elevation_deg: Vec<f32>,
+    laser_of_channel: [u8; CHANNELS],
+    /// Firing time of a channel inside its block / block duration.
+    frac_of_channel: [f32; CHANNELS],
+    /// Firing time of (firing index, channel) after the packet stamp, ns.
+    offset_ns: [[i64; CHANNELS]; BLOCKS],
+    distance_resolution_m: f32,
+    min_range_m: f32,
+    max_range_m: f32,
+    filter: ReturnFilter,
+    /// cos, sin of every 0.01° step.
+    trig: Vec<(f32, f32)>,
+}
+
+/// Packet stamp in ns since the epoch: the recorder stamp gives the hour, the sensor the µs
+/// inside it. When the two straddle an hour boundary the nearer hour wins (the sensor stamp is
+/// within half an hour of the recorder's).
+pub fn anchor_stamp_ns(recorder_stamp_ns: i64, toh_us: u32) -> i64 {
+    let hour = HOUR_NS as i128;
+    let rec = recorder_stamp_ns as i128;
+    let mut t = rec.div_euclid(hour) * hour + toh_us as i128 * 1000;
+    let diff = t - rec;
+    if diff > hour / 2 {
+        t -= hour;
+    } else if diff < -hour / 2 {
+        t += hour;
+    }
+    t.clamp(i64::MIN as i128, i64::MAX as i128) as i64
+}
+
+impl Decoder {
+    pub(crate) fn new(
+        model: Model,
+        calibration: &Calibration,
+        min_range_m: f64,
+        max_range_m: f64,
+        filter: ReturnFilter,
+    ) -> Decoder {
+        let lasers = calibration
+            .lasers
+            .iter()
+            .map(|l| Laser {
+                cos_vert: l.vert_correction_rad.cos() as f32,
+                sin_vert: l.vert_correction_rad.sin() as f32,
+                rot_cdeg: (l.rot_correction_rad.to_degrees() * 100.0) as f32,
+                dist_correction_m: l.dist_correction_m as f32,
+                vert_offset_m: l.vert_offset_m as f32,
+                horiz_offset_m: l.horiz_offset_m as f32,
+            })
+            .collect();
+        let rows = calibration.rows();
+        let mut ring_of_laser = vec![0u8; rows.len()];
+        for (row, &laser) in rows.iter().enumerate() {
+            ring_of_laser[laser] = row as u8;
+        }
+        let row_elevation_deg = rows
+            .iter()
+            .map(|&l| calibration.lasers[l].vert_correction_rad.to_degrees() as f32)
+            .collect();
+        let mut laser_of_channel = [0u8; CHANNELS];
+        let mut frac_of_channel = [0f32; CHANNELS];
+        for ch in 0..CHANNELS {
+            laser_of_channel[ch] = model.laser_of_channel(ch) as u8;
+            frac_of_channel[ch] = (model.channel_offset_us(ch) / model.block_duration_us()) as f32;
+        }
+        let mut offset_ns = [[0i64; CHANNELS]; BLOCKS];
+        for (firing, row) in offset_ns.iter_mut().enumerate() {
+            for (ch, o) in row.iter_mut().enumerate() {
+                let us = model.block_duration_us() * firing as f64 + model.channel_offset_us(ch);
+                *o = (us * 1000.0).round() as i64;
+            }
+        }
+        let trig = (0..36000)
+            .map(|i| {
+                let a = (i as f64 / 100.0).to_radians();
+                (a.cos() as f32, a.sin() as f32)
+            })
+            .collect();
+        Decoder {
+            model,
+            lasers,
+            ring_of_laser,
+            row_elevation_deg,
+            laser_of_channel,
+            frac_of_channel,
+            offset_ns,
+            distance_resolution_m: calibration.distance_resolution_m as f32,
+            min_range_m: min_range_m as f32,
+            max_range_m: max_range_m as f32,
+            filter,
+            trig,
+        }
+    }
+
+    /// Azimuth step (0.01°) from firing block `b` to the next firing, for each firing block.
+    fn block_steps(p: &RawPacket, step: usize) -> [u16; BLOCKS] {
+        let mut steps = [0u16; BLOCKS];
+        let mut last = 0u16;
+        for b in (0..BLOCKS).step_by(step) {
+            let next = b + step;
+            let s = if next < BLOCKS {
+                let d = (36000 + p.azimuth_cdeg(next) as u32 - p.azimuth_cdeg(b) as u32) % 36000;
+                d as u16
+            } else {
+                last
+            };
+            // A step that is no rotation is not trusted: keep the previous one.
+            let s = if s > MAX_BLOCK_STEP_CDEG { last } else { s };
+            steps[b] = s;
+            last = s;
+        }
+        steps
+    }
+
+    /// Decode one packet, appending points in firing order to `out`, and the block each point
+    /// came from to `blocks` (the assembler needs it to split at the cut).
+    pub(crate) fn decode(
+        &self,
+        p: &RawPacket,
+        packet_stamp_ns: i64,
+        out: &mut Vec<Point>,
+        blocks: &mut Vec<u8>,
+    ) {
+        let mode = p.return_mode();
+        let step = if mode == ReturnMode::Dual { 2 } else { 1 };
+        let steps = Self::block_steps(p, step);
+        let single_flag = match mode {
+            ReturnMode::Last => RETURN_LAST,
+            _ => RETURN_STRONGEST,
+        };
+        for b in (0..BLOCKS).step_by(step) {
+            let az_cdeg = p.azimuth_cdeg(b) as f32;
+            let step_cdeg = steps[b] as f32;
+            let firing = b / step;
+            for ch in 0..CHANNELS {
+                let laser_id = self.laser_of_channel[ch] as usize;
+                let az = az_cdeg + step_cdeg * self.frac_of_channel[ch];
+                let stamp_ns = packet_stamp_ns.saturating_add(self.offset_ns[firing][ch]);
+                if step == 1 {
+                    self.push_point(p, b, ch, laser_id, az, stamp_ns, single_flag, out, blocks);
+                } else {
+                    let last = p.distance_raw(b, ch);
+                    let strongest = p.distance_raw(b + 1, ch);
+                    // Identical returns are one point flagged both (kept from the last block).
+                    let flags = if last == strongest {
+                        RETURN_LAST | RETURN_STRONGEST
+                    } else {
+                        RETURN_LAST
+                    };
+                    if self.keep(flags) {
+                        self.push_point(p, b, ch, laser_id, az, stamp_ns, flags, out, blocks);
+                    }
+                    if last != strongest && self.keep(RETURN_STRONGEST) {
+                        self.push_point(
+                            p,
+                            b + 1,
+                            ch,
+                            laser_id,
+                            az,
+                            stamp_ns,
+                            RETURN_STRONGEST,
+                            out,
+                            blocks,
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn keep(&self, flags: u8) -> bool {
+        match self.filter {
+            ReturnFilter::All => true,
+            ReturnFilter::Strongest => flags & RETURN_STRONGEST != 0,
+            ReturnFilter::Last => flags & RETURN_LAST != 0,
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn push_point(
+        &self,
+        p: &RawPacket,
+        block: usize,
+        ch: usize,
+        laser_id: usize,
+        firing_az_cdeg: f32,
+        stamp_ns: i64,
+        flags: u8,
+        out: &mut Vec<Point>,
+        blocks: &mut Vec<u8>,
+    ) {
+        let raw = p.distance_raw(block, ch);
+        if raw == 0 {
+            return;
+        }
+        let Some(l) = self.lasers.get(laser_id) else {
+            return;
+        };
+        let d = raw as f32 * self.distance_resolution_m + l.dist_correction_m;
+        if !(d > self.min_range_m && d < self.max_range_m) {
+            return;
+        }
+        let mut az = firing_az_cdeg - l.rot_cdeg;
+        if az < 0.0 {
+            az += 36000.0;
+        }
+        if az >= 36000.0 {
+            az -= 36000.0;
+        }
+        let i = (az as usize).min(35999);
+        let f = (az - i as f32) * CDEG_TO_RAD;
+        let (c0, s0) = self.trig[i];
+        // First-order step from the table entry: error below 1e-8.
+        let c = c0 - f * s0;
+        let s = s0 + f * c0;
+        let xy = d * l.cos_vert - l.vert_offset_m * l.sin_vert;
+        out.push(Point {
+            x_m: xy * c + l.horiz_offset_m * s,
+            y_m: -xy * s + l.horiz_offset_m * c,
+            z_m: d * l.sin_vert + l.vert_offset_m * l.cos_vert,
+            range_m: d,
+            azimuth_deg: az / 100.0,
+            stamp_ns,
+            intensity: p.reflectivity(block, ch),
+            laser_id: laser_id as u8,
+            ring: self.ring_of_laser[laser_id],
+            returns: flags,
+        });
+        blocks.push(block as u8);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn anchor_uses_recorder_hour() {
+        let hour = HOUR_NS;
+        let rec = 10 * hour + 1_000_000_000; // 1 s past the hour
+        assert_eq!(anchor_stamp_ns(rec, 999_000), 10 * hour + 999_000_000);
+    }
+
+    #[test]
+    fn anchor_handles_hour_wrap_both_ways() {
+        let hour = HOUR_NS;
+        // Recorder just after the hour, sensor still in the previous hour.
+        let rec = 10 * hour + 2_000_000; // 2 ms past
+        let toh = 3_599_999_000u32; // 1 ms before the hour
+        assert_eq!(anchor_stamp_ns(rec, toh), 10 * hour - 1_000_000);
+        // Recorder just before the hour, sensor already past it.
+        let rec = 10 * hour - 2_000_000;
+        assert_eq!(anchor_stamp_ns(rec, 500), 10 * hour + 500_000);
+    }
+
+    #[test]
+    fn anchor_never_overflows() {
+        for rec in [i64::MIN, i64::MAX, 0, -1] {
+            for toh in [0, 3_599_999_999] {
+                let _ = anchor_stamp_ns(rec, toh);
+            }
+        }
+    }
+}

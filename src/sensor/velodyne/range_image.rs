@@ -1,0 +1,107 @@
+//! One scan as a rows × columns × channels image (layout in schemas/range_image.md).
+
+use super::scan::{Scan, RETURN_STRONGEST};
+
+/// Channel order of [`RangeImage::data`].
+pub const CHANNELS: [&str; 9] = [
+    "x_m",
+    "y_m",
+    "z_m",
+    "intensity",
+    "range_m",
+    "azimuth_deg",
+    "elevation_deg",
+    "valid",
+    "time_offset_us",
+];
+
+/// [`RangeImage::cell_point`] value of an empty cell.
+pub const NO_POINT: u32 = u32::MAX;
+
+/// Row r = r-th highest laser; column c covers azimuth [cut + c·360/W, cut + (c+1)·360/W)
+/// (Velodyne convention, clockwise seen from above). Data is row-major H × W × C, f32.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangeImage {
+    pub rows: usize,
+    pub cols: usize,
+    /// rows × cols × CHANNELS.len(), row-major; empty cells are all 0 (valid = 0).
+    pub data: Vec<f32>,
+    /// For each scan point (same order as `Scan::points`): its (row, column), whether or not
+    /// it won the cell.
+    pub point_cell: Vec<(u16, u16)>,
+    /// For each cell (row-major): index of the scan point shown there, or [`NO_POINT`].
+    pub cell_point: Vec<u32>,
+}
+
+impl RangeImage {
+    /// Place `scan`'s points. When several points land in one cell the one whose azimuth is
+    /// nearest the column centre wins; on a tie (the two returns of one firing share their
+    /// azimuth) the strongest return wins, then the earlier firing, then the earlier point.
+    /// `columns` must be in 1..=36000 (checked by `DecodeConfig::validate`; clamped here).
+    pub fn from_scan(scan: &Scan, columns: usize) -> RangeImage {
+        let cols = columns.clamp(1, 36000);
+        let rows = scan.row_elevation_deg.len().max(1);
+        let nc = CHANNELS.len();
+        let cells = rows * cols;
+        let mut cell_point = vec![NO_POINT; cells];
+        let mut cell_key = vec![f32::INFINITY; cells];
+        let mut point_cell = Vec::with_capacity(scan.points.len());
+        let cut = scan.cut_azimuth_deg as f32;
+        let per_deg = cols as f32 / 360.0;
+        for (i, p) in scan.points.iter().enumerate() {
+            let mut phase = (p.azimuth_deg - cut) % 360.0;
+            if phase < 0.0 {
+                phase += 360.0;
+            }
+            let u = phase * per_deg;
+            let col = (u as usize).min(cols - 1);
+            let row = (p.ring as usize).min(rows - 1);
+            point_cell.push((row as u16, col as u16));
+            let cell = row * cols + col;
+            let key = (u - (col as f32 + 0.5)).abs();
+            let current = cell_point[cell];
+            // Points come in firing order, so an equal key keeps the earlier firing unless the
+            // newcomer is the strongest return of the same firing.
+            let wins = key < cell_key[cell]
+                || (key == cell_key[cell]
+                    && current != NO_POINT
+                    && p.returns & RETURN_STRONGEST != 0
+                    && scan.points[current as usize].returns & RETURN_STRONGEST == 0
+                    && scan.points[current as usize].stamp_ns == p.stamp_ns);
+            if wins {
+                cell_key[cell] = key;
+                cell_point[cell] = i as u32;
+            }
+        }
+        let mut data = vec![0f32; cells * nc];
+        for (cell, &pi) in cell_point.iter().enumerate() {
+            if pi == NO_POINT {
+                continue;
+            }
+            let p = &scan.points[pi as usize];
+            let row = cell / cols;
+            let o = cell * nc;
+            data[o] = p.x_m;
+            data[o + 1] = p.y_m;
+            data[o + 2] = p.z_m;
+            data[o + 3] = p.intensity as f32;
+            data[o + 4] = p.range_m;
+            data[o + 5] = p.azimuth_deg;
+            data[o + 6] = scan.row_elevation_deg.get(row).copied().unwrap_or(0.0);
+            data[o + 7] = 1.0;
+            data[o + 8] = (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3;
+        }
+        RangeImage {
+            rows,
+            cols,
+            data,
+            point_cell,
+            cell_point,
+        }
+    }
+
+    /// Value of `channel` (index into [`CHANNELS`]) at (row, col).
+    pub fn get(&self, row: usize, col: usize, channel: usize) -> f32 {
+        self.data[(row * self.cols + col) * CHANNELS.len() + channel]
+    }
+}

@@ -1,0 +1,443 @@
+//! Packets → rotations. A rotation ends where the points' azimuth passes the cut azimuth; the
+//! split is per point (a laser whose corrected azimuth has passed the cut goes to the next
+//! scan even when its block has not), as nebula does.
+
+use super::decode::{anchor_stamp_ns, Decoder};
+use super::raw::{RawPacket, BLOCKS, HOUR_US};
+use super::{Calibration, DecodeConfig, Model, ReturnMode, VelodyneError};
+
+/// `Point::returns` bit: this is the strongest return of its firing.
+pub const RETURN_STRONGEST: u8 = 1;
+/// `Point::returns` bit: this is the last return of its firing.
+pub const RETURN_LAST: u8 = 2;
+
+/// One decoded return. Sensor frame, REP 103 (x forward, y left, z up).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    pub x_m: f32,
+    pub y_m: f32,
+    pub z_m: f32,
+    /// Calibrated distance along the beam, metres.
+    pub range_m: f32,
+    /// Corrected azimuth, degrees in [0, 360), Velodyne convention (0 = +x, clockwise seen
+    /// from above), i.e. firing azimuth minus the laser's rot_correction.
+    pub azimuth_deg: f32,
+    /// Firing time, ns since the Unix epoch.
+    pub stamp_ns: i64,
+    /// Calibrated reflectivity byte.
+    pub intensity: u8,
+    /// Laser id (firing order, calibration index).
+    pub laser_id: u8,
+    /// Elevation rank = range-image row, 0 = highest laser.
+    pub ring: u8,
+    /// [`RETURN_STRONGEST`] | [`RETURN_LAST`] bits.
+    pub returns: u8,
+}
+
+/// One rotation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scan {
+    /// 0-based, in emission order.
+    pub index: u64,
+    /// Earliest and latest firing time in the scan, ns since the Unix epoch.
+    pub start_ns: i64,
+    pub end_ns: i64,
+    pub model: Model,
+    /// Return mode of the scan's first packet.
+    pub return_mode: ReturnMode,
+    /// Both ends of the rotation were seen crossing the cut. False for the first and last
+    /// rotation of a stream and around a long interruption.
+    pub complete: bool,
+    /// Packets estimated lost inside this scan (from gaps in the sensor clock).
+    pub dropped_packets: u64,
+    /// Packets whose first block falls in this scan.
+    pub packets: u32,
+    /// Rotation rate measured over this scan's packets; None with fewer than two packets.
+    pub rpm: Option<f32>,
+    /// Cut azimuth the scan was split at, degrees.
+    pub cut_azimuth_deg: f64,
+    /// Elevation of each range-image row, degrees, row 0 highest.
+    pub row_elevation_deg: Vec<f32>,
+    /// Points in firing order.
+    pub points: Vec<Point>,
+}
+
+/// Running totals since the assembler was built.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Packets accepted and decoded.
+    pub packets: u64,
+    /// Packets rejected with an error (layout, model mismatch).
+    pub corrupt: u64,
+    /// Packets identical in stamp and azimuth to one of the last 16 accepted, skipped.
+    pub duplicates: u64,
+    /// Packets whose sensor stamp is before the previous accepted one, skipped.
+    pub out_of_order: u64,
+    /// Gaps in the sensor clock longer than 1.5 packet periods.
+    pub gaps: u64,
+    /// Packets estimated lost in those gaps.
+    pub dropped_packets: u64,
+    /// Points that arrived for a scan already emitted (dropped).
+    pub late_points: u64,
+    /// Scans emitted.
+    pub scans: u64,
+}
+
+struct Builder {
+    rotation: i64,
+    started_by_crossing: bool,
+    return_mode: ReturnMode,
+    points: Vec<Point>,
+    start_ns: i64,
+    end_ns: i64,
+    packets: u32,
+    dropped: u64,
+    sweep_cdeg: f64,
+    sweep_ns: i64,
+}
+
+impl Builder {
+    fn touch(&mut self, stamp_ns: i64) {
+        self.start_ns = self.start_ns.min(stamp_ns);
+        self.end_ns = self.end_ns.max(stamp_ns);
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Prev {
+    toh_us: u32,
+    base_ns: i64,
+    first_az_cdeg: u16,
+    rotation: i64,
+    phase_cdeg: f32,
+}
+
+/// Streams packets into scans. Build one per sensor stream.
+pub struct ScanAssembler {
+    decoder: Decoder,
+    model_override: bool,
+    cut_deg: f64,
+    cut_cdeg: f32,
+    counters: Counters,
+    open: Vec<Builder>,
+    next_index: u64,
+    prev: Option<Prev>,
+    /// First rotation number of the current uninterrupted segment.
+    segment_first: i64,
+    emitted_through: i64,
+    recent: [(u32, u16); 16],
+    recent_len: usize,
+    recent_pos: usize,
+    period_ns: Option<i64>,
+    pts: Vec<Point>,
+    blks: Vec<u8>,
+}
+
+/// (a - b) wrapped into (-18000, 18000].
+#[inline]
+fn wrap_signed_cdeg(d: f32) -> f32 {
+    let mut d = d % 36000.0;
+    if d > 18000.0 {
+        d -= 36000.0;
+    } else if d <= -18000.0 {
+        d += 36000.0;
+    }
+    d
+}
+
+#[inline]
+fn wrap_cdeg(a: f32) -> f32 {
+    let a = a % 36000.0;
+    if a < 0.0 {
+        a + 36000.0
+    } else {
+        a
+    }
+}
+
+impl ScanAssembler {
+    /// `model` is the stream's model (the override, or the first packet's product id, see
+    /// [`super::resolve_model`]); `model_override` says whether packets' product ids are to be
+    /// ignored. `config` must have passed `validate()`.
+    pub fn new(
+        config: &DecodeConfig,
+        model: Model,
+        model_override: bool,
+        calibration: &Calibration,
+    ) -> Result<ScanAssembler, VelodyneError> {
+        calibration.check_model(model)?;
+        let decoder = Decoder::new(
+            model,
+            calibration,
+            config.min_range_m,
+            config.max_range_m,
+            config.returns,
+        );
+        Ok(ScanAssembler {
+            decoder,
+            model_override,
+            cut_deg: config.cut_azimuth_deg,
+            cut_cdeg: (config.cut_azimuth_deg * 100.0) as f32,
+            counters: Counters::default(),
+            open: Vec::new(),
+            next_index: 0,
+            prev: None,
+            segment_first: 0,
+            emitted_through: i64::MIN,
+            recent: [(0, 0); 16],
+            recent_len: 0,
+            recent_pos: 0,
+            period_ns: None,
+            pts: Vec::with_capacity(BLOCKS * 32),
+            blks: Vec::with_capacity(BLOCKS * 32),
+        })
+    }
+
+    pub fn model(&self) -> Model {
+        self.decoder.model
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Elevation of each range-image row, degrees, row 0 highest.
+    pub fn row_elevation_deg(&self) -> &[f32] {
+        &self.decoder.row_elevation_deg
+    }
+
+    /// Feed one packet with the recorder's stamp (ns since the epoch). Returns the scans this
+    /// packet completed (usually none or one). `Err` = the packet was rejected and counted in
+    /// `corrupt`; duplicates and out-of-order packets are counted and skipped with `Ok`.
+    pub fn push(
+        &mut self,
+        recorder_stamp_ns: i64,
+        bytes: &[u8],
+    ) -> Result<Vec<Scan>, VelodyneError> {
+        let p = match RawPacket::parse(bytes) {
+            Ok(p) => p,
+            Err(e) => {
+                self.counters.corrupt += 1;
+                return Err(e.into());
+            }
+        };
+        let model = self.decoder.model;
+        if !self.model_override && p.product_id() != model.product_id() {
+            self.counters.corrupt += 1;
+            let found_model = Model::from_product_id(p.product_id())
+                .map(Model::as_str)
+                .unwrap_or("unknown");
+            return Err(VelodyneError::ModelMismatch {
+                expected: model,
+                found: p.product_id(),
+                found_model,
+            });
+        }
+        let toh = p.stamp_toh_us();
+        let first_az = p.azimuth_cdeg(0);
+        let mut emitted = Vec::new();
+
+        let mut dropped_here = 0u64;
+        let mut sweep: Option<(f64, i64)> = None;
+        let base_ns = anchor_stamp_ns(recorder_stamp_ns, toh);
+        if let Some(prev) = self.prev {
+            if self.recent[..self.recent_len].contains(&(toh, first_az)) {
+                self.counters.duplicates += 1;
+                return Ok(emitted);
+            }
+            let mut dt_us = (toh as i64 - prev.toh_us as i64).rem_euclid(HOUR_US as i64);
+            if dt_us > HOUR_US as i64 / 2 {
+                dt_us -= HOUR_US as i64;
+            }
+            if dt_us <= 0 {
+                self.counters.out_of_order += 1;
+                return Ok(emitted);
+            }
+            let firings = if p.return_mode() == ReturnMode::Dual {
+                6
+            } else {
+                12
+            };
+            let period_us = model.block_duration_us() * firings as f64;
+            let dt = dt_us as f64;
+            if dt > 1.5 * period_us {
+                dropped_here = ((dt / period_us).round() as u64).saturating_sub(1);
+                self.counters.gaps += 1;
+                self.counters.dropped_packets += dropped_here;
+                // A long interruption: the rotations around it cannot be complete.
+                let half_rotation_ns = self.period_ns.unwrap_or(200_000_000) / 2;
+                if dt_us.saturating_mul(1000) >= half_rotation_ns {
+                    for b in std::mem::take(&mut self.open) {
+                        emitted.push(self.emit(b, false));
+                    }
+                    self.prev = None;
+                }
+            } else {
+                let daz = (36000 + first_az as i64 - prev.first_az_cdeg as i64) % 36000;
+                sweep = Some((daz as f64, base_ns - prev.base_ns));
+            }
+        }
+        self.recent[self.recent_pos] = (toh, first_az);
+        self.recent_pos = (self.recent_pos + 1) % self.recent.len();
+        self.recent_len = (self.recent_len + 1).min(self.recent.len());
+        self.counters.packets += 1;
+
+        // Rotation number and phase past the cut of each firing block.
+        let step = if p.return_mode() == ReturnMode::Dual {
+            2
+        } else {
+            1
+        };
+        let mut rot = [0i64; BLOCKS];
+        let mut phase = [0f32; BLOCKS];
+        let (mut r, mut last_phase) = match self.prev {
+            Some(prev) => (prev.rotation, prev.phase_cdeg),
+            None => {
+                let r = self.emitted_through.saturating_add(2).max(0);
+                self.segment_first = r;
+                (r, -1.0)
+            }
+        };
+        for b in (0..BLOCKS).step_by(step) {
+            let ph = wrap_cdeg(p.azimuth_cdeg(b) as f32 - self.cut_cdeg);
+            if last_phase >= 0.0 && ph < last_phase - 18000.0 {
+                r += 1;
+            }
+            last_phase = ph;
+            for k in 0..step {
+                rot[b + k] = r;
+                phase[b + k] = ph;
+            }
+        }
+
+        self.pts.clear();
+        self.blks.clear();
+        let (mut pts, mut blks) = (
+            std::mem::take(&mut self.pts),
+            std::mem::take(&mut self.blks),
+        );
+        self.decoder.decode(&p, base_ns, &mut pts, &mut blks);
+        let mode = p.return_mode();
+        {
+            let b0 = self.builder(rot[0], mode);
+            b0.packets += 1;
+            b0.dropped += dropped_here;
+            b0.touch(base_ns);
+            if let Some((daz, dns)) = sweep {
+                b0.sweep_cdeg += daz;
+                b0.sweep_ns += dns;
+            }
+        }
+        for (pt, &b) in pts.iter().zip(blks.iter()) {
+            let b = b as usize;
+            let delta = wrap_signed_cdeg(pt.azimuth_deg * 100.0 - p.azimuth_cdeg(b) as f32);
+            let unwrapped = phase[b] + delta;
+            let r = if unwrapped >= 36000.0 {
+                rot[b] + 1
+            } else if unwrapped < 0.0 {
+                rot[b] - 1
+            } else {
+                rot[b]
+            };
+            if r <= self.emitted_through {
+                self.counters.late_points += 1;
+                continue;
+            }
+            let bl = self.builder(r, mode);
+            bl.touch(pt.stamp_ns);
+            bl.points.push(*pt);
+        }
+        self.pts = pts;
+        self.blks = blks;
+
+        // Emit rotations that can get no more points: corrections are far below 90°.
+        let (r_cur, ph_cur) = (r, last_phase);
+        while let Some(first) = self.open.first() {
+            let done =
+                first.rotation < r_cur - 1 || (first.rotation == r_cur - 1 && ph_cur >= 9000.0);
+            if !done {
+                break;
+            }
+            let b = self.open.remove(0);
+            emitted.push(self.emit(b, true));
+        }
+        self.prev = Some(Prev {
+            toh_us: toh,
+            base_ns,
+            first_az_cdeg: first_az,
+            rotation: r_cur,
+            phase_cdeg: ph_cur,
+        });
+        Ok(emitted)
+    }
+
+    /// End of stream: the rotations still open. All but the newest have seen the cut pass
+    /// (a later rotation got points), so only the newest is flagged partial.
+    pub fn finish(&mut self) -> Vec<Scan> {
+        let open = std::mem::take(&mut self.open);
+        self.prev = None;
+        let n = open.len();
+        open.into_iter()
+            .enumerate()
+            .map(|(i, b)| self.emit(b, i + 1 < n))
+            .collect()
+    }
+
+    fn builder(&mut self, rotation: i64, mode: ReturnMode) -> &mut Builder {
+        let pos = match self.open.binary_search_by_key(&rotation, |b| b.rotation) {
+            Ok(i) => i,
+            Err(i) => {
+                self.open.insert(
+                    i,
+                    Builder {
+                        rotation,
+                        started_by_crossing: rotation > self.segment_first,
+                        return_mode: mode,
+                        points: Vec::new(),
+                        start_ns: i64::MAX,
+                        end_ns: i64::MIN,
+                        packets: 0,
+                        dropped: 0,
+                        sweep_cdeg: 0.0,
+                        sweep_ns: 0,
+                    },
+                );
+                i
+            }
+        };
+        &mut self.open[pos]
+    }
+
+    fn emit(&mut self, b: Builder, ended_by_crossing: bool) -> Scan {
+        self.emitted_through = self.emitted_through.max(b.rotation);
+        let rpm = (b.sweep_ns > 0 && b.sweep_cdeg > 0.0)
+            .then(|| (b.sweep_cdeg / 36000.0 / (b.sweep_ns as f64 * 1e-9) * 60.0) as f32);
+        if let Some(rpm) = rpm {
+            if rpm > 1.0 {
+                self.period_ns = Some((60e9 / rpm as f64) as i64);
+            }
+        }
+        let (start_ns, end_ns) = if b.start_ns <= b.end_ns {
+            (b.start_ns, b.end_ns)
+        } else {
+            (0, 0)
+        };
+        let index = self.next_index;
+        self.next_index += 1;
+        self.counters.scans += 1;
+        Scan {
+            index,
+            start_ns,
+            end_ns,
+            model: self.decoder.model,
+            return_mode: b.return_mode,
+            complete: b.started_by_crossing && ended_by_crossing,
+            dropped_packets: b.dropped,
+            packets: b.packets,
+            rpm,
+            cut_azimuth_deg: self.cut_deg,
+            row_elevation_deg: self.decoder.row_elevation_deg.clone(),
+            points: b.points,
+        }
+    }
+}
