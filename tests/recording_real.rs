@@ -4,16 +4,23 @@ use std::path::PathBuf;
 
 use labeler::recording::{self, Format, LidarPacket, SCAN_TYPE};
 
+/// `../shared/data/real/velodyne/<name>` from the crate root; a worktree one level deeper
+/// finds it further up.
 fn real(name: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/real/velodyne")
-        .join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipped: {} is absent (real data lives outside the repository)", p.display());
-        None
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let found = root
+        .ancestors()
+        .skip(1)
+        .map(|a| a.join("shared/data/real/velodyne").join(name))
+        .find(|p| p.exists());
+    if found.is_none() {
+        eprintln!(
+            "skipped: {name} not found in ../shared/data/real/velodyne above {} \
+             (real data lives outside the repository)",
+            root.display()
+        );
     }
+    found
 }
 
 fn all_packets(rec: &recording::Recording) -> Vec<LidarPacket> {
@@ -100,7 +107,11 @@ fn vlp16_pcap_has_84_data_packets() {
     assert_eq!(data.count, 84);
     let packets = all_packets(&rec);
     assert_eq!(packets.len(), 84);
-    assert!(packets.windows(2).all(|w| w[0].stamp_ns < w[1].stamp_ns));
+    // This capture stamps frames in batches of 12 (same capture time), so capture stamps only
+    // never decrease; the sensor's own µs clock (bytes 1200..1204) strictly increases.
+    assert!(packets.windows(2).all(|w| w[0].stamp_ns <= w[1].stamp_ns));
+    let toh = |p: &LidarPacket| u32::from_le_bytes(p.data[1200..1204].try_into().unwrap());
+    assert!(packets.windows(2).all(|w| toh(&w[0]) < toh(&w[1])));
     assert!(packets.iter().all(|p| p.data[1205] == 0x22 && p.data[1204] == 0x37));
     // 0.11 s capture (README)
     let span = packets[83].stamp_ns - packets[0].stamp_ns;
