@@ -4,6 +4,9 @@ use std::path::PathBuf;
 
 use labeler::recording::{self, Format, LidarPacket, SCAN_TYPE};
 
+#[path = "recording_support/mod.rs"]
+mod common;
+
 /// `../shared/data/real/velodyne/<name>` from the crate root; a worktree one level deeper
 /// finds it further up.
 fn real(name: &str) -> Option<PathBuf> {
@@ -74,7 +77,10 @@ fn nebula_mcap_and_db3_hold_the_same_603_packets() {
         .collect();
     assert_eq!(per_msg, [151, 151, 151, 150]);
     // The first packet stamp, read by hand from the stored bytes (sec 0x63BE1097).
-    assert_eq!(pa[0].stamp_ns, 0x63BE_1097_i64 * 1_000_000_000 + 0x2BF9_5F5E);
+    assert_eq!(
+        pa[0].stamp_ns,
+        0x63BE_1097_i64 * 1_000_000_000 + 0x2BF9_5F5E
+    );
 }
 
 #[test]
@@ -112,7 +118,9 @@ fn vlp16_pcap_has_84_data_packets() {
     assert!(packets.windows(2).all(|w| w[0].stamp_ns <= w[1].stamp_ns));
     let toh = |p: &LidarPacket| u32::from_le_bytes(p.data[1200..1204].try_into().unwrap());
     assert!(packets.windows(2).all(|w| toh(&w[0]) < toh(&w[1])));
-    assert!(packets.iter().all(|p| p.data[1205] == 0x22 && p.data[1204] == 0x37));
+    assert!(packets
+        .iter()
+        .all(|p| p.data[1205] == 0x22 && p.data[1204] == 0x37));
     // 0.11 s capture (README)
     let span = packets[83].stamp_ns - packets[0].stamp_ns;
     assert!((100_000_000..120_000_000).contains(&span), "{span}");
@@ -141,56 +149,19 @@ fn hdl32e_pcap_has_91_data_and_9_position_packets() {
         assert_eq!(u8::from_str_radix(sum, 16).unwrap(), x, "{}", p.nmea);
         // Sensor clock (µs past the hour) agrees with the sentence's mm:ss to the second.
         let hhmmss = &p.nmea[7..13];
-        let mmss_s: u32 = hhmmss[2..4].parse::<u32>().unwrap() * 60 + hhmmss[4..6].parse::<u32>().unwrap();
-        assert!((p.toh_us / 1_000_000).abs_diff(mmss_s) <= 1, "{} vs {}", p.toh_us, p.nmea);
+        let mmss_s: u32 =
+            hhmmss[2..4].parse::<u32>().unwrap() * 60 + hhmmss[4..6].parse::<u32>().unwrap();
+        assert!(
+            (p.toh_us / 1_000_000).abs_diff(mmss_s) <= 1,
+            "{} vs {}",
+            p.toh_us,
+            p.nmea
+        );
     }
     let topics = rec.topics().unwrap();
     let pos_topic = topics.iter().find(|t| t.name == "udp/8308").unwrap();
-    assert_eq!((pos_topic.msg_type.as_str(), pos_topic.count), ("velodyne/position", 9));
-}
-
-mod common {
-    use labeler::recording::ScanView;
-    use serde::{Deserialize, Serialize};
-    use serde_big_array::BigArray;
-
-    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-    pub struct Time {
-        pub sec: i32,
-        pub nanosec: u32,
-    }
-
-    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-    pub struct Header {
-        pub stamp: Time,
-        pub frame_id: String,
-    }
-
-    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-    pub struct Packet {
-        pub stamp: Time,
-        #[serde(with = "BigArray")]
-        pub data: [u8; 1206],
-    }
-
-    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-    pub struct Scan {
-        pub header: Header,
-        pub packets: Vec<Packet>,
-    }
-
-    fn ns(t: &Time) -> i64 {
-        i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
-    }
-
-    pub fn assert_same(oracle: &Scan, view: &ScanView<'_>) {
-        assert_eq!(view.stamp_ns, ns(&oracle.header.stamp));
-        assert_eq!(view.frame_id, oracle.header.frame_id);
-        assert_eq!(view.len(), oracle.packets.len());
-        for (i, p) in oracle.packets.iter().enumerate() {
-            let (stamp, data) = view.packet(i).unwrap();
-            assert_eq!(stamp, ns(&p.stamp), "packet {i}");
-            assert_eq!(data, &p.data, "packet {i}");
-        }
-    }
+    assert_eq!(
+        (pos_topic.msg_type.as_str(), pos_topic.count),
+        ("velodyne/position", 9)
+    );
 }

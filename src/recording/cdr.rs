@@ -31,7 +31,10 @@ pub enum CdrError {
         available: usize,
     },
     #[error("CDR: string at byte {offset} {problem}")]
-    BadString { offset: usize, problem: &'static str },
+    BadString {
+        offset: usize,
+        problem: &'static str,
+    },
 }
 
 /// Length of the encapsulation header in front of every CDR payload.

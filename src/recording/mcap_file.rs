@@ -47,6 +47,24 @@ impl McapPart {
         }
     }
 
+    /// (topic, type) of every channel: from the summary when there is one, else from the
+    /// channels of the messages that can be read (a truncated file still lists them; its
+    /// stream reports where it breaks).
+    pub(crate) fn channels(&self) -> Vec<(String, String)> {
+        let from_summary = self.summary_channels();
+        if !from_summary.is_empty() {
+            return from_summary;
+        }
+        let mut out: Vec<(String, String)> = Vec::new();
+        for m in self.messages(None, 0) {
+            let Ok(m) = m else { continue };
+            if !out.iter().any(|(t, _)| *t == *m.topic) {
+                out.push((m.topic.to_string(), m.msg_type.to_string()));
+            }
+        }
+        out
+    }
+
     /// Topics with counts and stamps: one streaming pass over the messages.
     pub(crate) fn topics(&self) -> Result<Vec<TopicInfo>, RecordingError> {
         let mut topics: BTreeMap<String, TopicInfo> = self

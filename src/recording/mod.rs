@@ -9,7 +9,6 @@
 //!   message). An `Err` item is a skipped message (counted by the caller), iteration goes on;
 //!   a fatal error (file unreadable past that point) is yielded once and ends the stream.
 
-
 use std::borrow::Cow;
 use std::io::Read;
 use std::path::Path;
@@ -75,7 +74,9 @@ pub enum RecordingError {
         msg_index: u64,
         message: String,
     },
-    #[error("{path}: message {msg_index} on {topic} ({msg_type}) does not match its schema: {source}")]
+    #[error(
+        "{path}: message {msg_index} on {topic} ({msg_type}) does not match its schema: {source}"
+    )]
     Cdr {
         path: String,
         msg_index: u64,
@@ -387,7 +388,10 @@ fn open_file(path: &Path) -> Result<(Format, Part), RecordingError> {
     }
     let head = &head[..n];
     if head.starts_with(MCAP_MAGIC) {
-        return Ok((Format::Mcap, Part::Mcap(mcap_file::McapPart::open(path, file)?)));
+        return Ok((
+            Format::Mcap,
+            Part::Mcap(mcap_file::McapPart::open(path, file)?),
+        ));
     }
     if head.starts_with(SQLITE_MAGIC) {
         drop(file);
@@ -408,7 +412,10 @@ fn open_file(path: &Path) -> Result<(Format, Part), RecordingError> {
             head: if head.is_empty() {
                 "none: the file is empty".to_string()
             } else {
-                head.iter().map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" ")
+                head.iter()
+                    .map(|b| format!("{b:02x}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
             },
         }),
     }
@@ -452,6 +459,7 @@ impl Recording {
         for part in &self.parts {
             let chans = match part {
                 Part::Db3(p) => p.channels(),
+                Part::Mcap(p) => p.channels(),
                 other => other
                     .topics(self.ports)?
                     .into_iter()
@@ -533,7 +541,8 @@ impl Recording {
                 }),
             };
         }
-        let found: Vec<&(String, String)> = channels.iter().filter(|(_, ty)| is_lidar(ty)).collect();
+        let found: Vec<&(String, String)> =
+            channels.iter().filter(|(_, ty)| is_lidar(ty)).collect();
         match found.as_slice() {
             [(name, _)] => Ok(name.clone()),
             [] => Err(RecordingError::NoLidarTopic {
@@ -544,7 +553,11 @@ impl Recording {
             many => Err(RecordingError::AmbiguousLidarTopic {
                 path: self.path.clone(),
                 count: many.len(),
-                candidates: many.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", "),
+                candidates: many
+                    .iter()
+                    .map(|(n, _)| n.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 available: self.listing(),
             }),
         }
@@ -557,6 +570,7 @@ impl Recording {
             messages: Messages::new(self, Some(&topic)),
             scan: None,
             packets: 0,
+            bad_messages: 0,
         })
     }
 
@@ -698,12 +712,16 @@ pub struct LidarPackets<'a> {
     messages: Messages<'a>,
     scan: Option<OpenScan<'a>>,
     packets: u64,
+    /// Messages read but not decodable as Velodyne packets.
+    bad_messages: u64,
 }
 
 impl LidarPackets<'_> {
-    /// Message counters of the underlying stream.
+    /// Message counters; `errors` includes messages that did not decode.
     pub fn stats(&self) -> StreamStats {
-        self.messages.stats()
+        let mut s = self.messages.stats();
+        s.errors += self.bad_messages;
+        s
     }
 
     /// Packets yielded so far.
@@ -711,7 +729,8 @@ impl LidarPackets<'_> {
         self.packets
     }
 
-    fn bad_message(&self, m: &Message<'_>, source: CdrError) -> RecordingError {
+    fn bad_message(&mut self, m: &Message<'_>, source: CdrError) -> RecordingError {
+        self.bad_messages += 1;
         RecordingError::Cdr {
             path: self.messages.rec.path.clone(),
             msg_index: m.msg_index,
@@ -784,17 +803,24 @@ impl Iterator for LidarPackets<'_> {
                                 data: *data,
                             })
                         }
-                        Err(_) => Err(RecordingError::PayloadSize {
-                            path: self.messages.rec.path.clone(),
-                            msg_index: m.msg_index,
-                            topic: m.topic.to_string(),
-                            msg_type: m.msg_type.to_string(),
-                            expected: VELODYNE_PACKET_LEN,
-                            found: m.data.len(),
-                        }),
+                        Err(_) => Err(self.bad_payload(&m)),
                     })
                 }
             }
+        }
+    }
+}
+
+impl LidarPackets<'_> {
+    fn bad_payload(&mut self, m: &Message<'_>) -> RecordingError {
+        self.bad_messages += 1;
+        RecordingError::PayloadSize {
+            path: self.messages.rec.path.clone(),
+            msg_index: m.msg_index,
+            topic: m.topic.to_string(),
+            msg_type: m.msg_type.to_string(),
+            expected: VELODYNE_PACKET_LEN,
+            found: m.data.len(),
         }
     }
 }
@@ -823,12 +849,16 @@ impl Iterator for PositionPackets<'_> {
             msg_index: m.msg_index,
             message,
         };
-        Some(parse_position(&m.data).map_err(err).map(|(toh_us, nmea)| PositionPacket {
-            stamp_ns: m.log_time_ns,
-            msg_index: m.msg_index,
-            toh_us,
-            nmea,
-        }))
+        Some(
+            parse_position(&m.data)
+                .map_err(err)
+                .map(|(toh_us, nmea)| PositionPacket {
+                    stamp_ns: m.log_time_ns,
+                    msg_index: m.msg_index,
+                    toh_us,
+                    nmea,
+                }),
+        )
     }
 }
 
@@ -878,6 +908,32 @@ impl std::fmt::Debug for LidarPacket {
         f.debug_struct("LidarPacket")
             .field("stamp_ns", &self.stamp_ns)
             .field("msg_index", &self.msg_index)
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for Messages<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Messages")
+            .field("topic", &self.topic)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for LidarPackets<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LidarPackets")
+            .field("messages", &self.messages)
+            .field("packets", &self.packets)
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for PositionPackets<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PositionPackets")
+            .field("messages", &self.messages)
             .finish_non_exhaustive()
     }
 }

@@ -8,9 +8,9 @@ use std::borrow::Cow;
 use std::path::Path;
 use std::sync::Arc;
 
-use pcap_parser::nom;
 use etherparse::{EtherType, SlicedPacket, TransportSlice};
 use memmap2::Mmap;
+use pcap_parser::nom;
 use pcap_parser::pcapng::{parse_block_be, parse_block_le, parse_sectionheaderblock, Block};
 
 use super::{Message, RecordingError, TopicInfo};
@@ -323,7 +323,7 @@ impl<'a> Iterator for Frames<'a> {
                         *big_endian = shb.big_endian();
                         interfaces.clear();
                     }
-                    Block::InterfaceDescription(idb) => match idb.ts_resolution() {
+                    Block::InterfaceDescription(idb) => match ts_units_per_s(idb.if_tsresol) {
                         Some(units_per_s) if units_per_s > 0 => interfaces.push(Interface {
                             linktype: idb.linktype.0,
                             units_per_s,
@@ -381,6 +381,17 @@ impl<'a> Iterator for Frames<'a> {
         };
         self.done = true;
         Some(Err(self.fatal(message)))
+    }
+}
+
+/// Clock ticks per second from an `if_tsresol` code: 10^code, or 2^(code & 0x7f) when the
+/// top bit is set (pcap-parser 0.17 rejects every binary code, so this is done here).
+fn ts_units_per_s(code: u8) -> Option<u64> {
+    if code & 0x80 == 0 {
+        (code <= 19).then(|| 10u64.pow(u32::from(code)))
+    } else {
+        let exp = code & 0x7f;
+        (exp <= 63).then(|| 1u64 << exp)
     }
 }
 
