@@ -274,7 +274,8 @@ mod tests {
 
     #[test]
     fn big_endian_header_switches_byte_order() {
-        let msg = [0, 0, 0, 0, 1, 2, 3, 4, 0, 0, 0, 0, 0, 0, 0, 5];
+        // u32 at payload 0, u64 padded to payload 8.
+        let msg = [0, 0, 0, 0, 1, 2, 3, 4, 9, 9, 9, 9, 0, 0, 0, 0, 0, 0, 0, 5];
         let mut r = CdrReader::new(&msg).unwrap();
         assert!(r.is_big_endian());
         assert_eq!(r.u32().unwrap(), 0x0102_0304);
@@ -325,5 +326,34 @@ mod tests {
             CdrReader::new(&[0, 1]).unwrap_err(),
             CdrError::NoHeader { len: 2 }
         );
+    }
+
+    proptest::proptest! {
+        /// Any op sequence over any bytes returns values or errors, never panics, and never
+        /// moves past the end.
+        #[test]
+        fn random_reads_never_panic(
+            bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..64),
+            ops in proptest::collection::vec(0u8..12, 0..24),
+        ) {
+            let Ok(mut r) = CdrReader::new(&bytes) else { return Ok(()) };
+            for op in ops {
+                let _ = match op {
+                    0 => r.u8().map(|_| ()),
+                    1 => r.u16().map(|_| ()),
+                    2 => r.u32().map(|_| ()),
+                    3 => r.u64().map(|_| ()),
+                    4 => r.f32().map(|_| ()),
+                    5 => r.f64().map(|_| ()),
+                    6 => r.string().map(|_| ()),
+                    7 => r.byte_sequence().map(|_| ()),
+                    8 => r.sequence_len(8).map(|_| ()),
+                    9 => r.byte_array::<5>().map(|_| ()),
+                    10 => r.ros_time_ns().map(|_| ()),
+                    _ => r.f64_array::<2>().map(|_| ()),
+                };
+                proptest::prop_assert!(r.position() <= bytes.len() - HEADER_LEN);
+            }
+        }
     }
 }

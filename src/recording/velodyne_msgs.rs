@@ -108,8 +108,81 @@ fn read_packet<'a>(
 mod tests {
     use super::*;
 
+    use proptest::prelude::*;
+
     #[test]
     fn stride_matches_cdr_padding() {
         assert_eq!(PACKET_STRIDE, 1216);
+    }
+
+    /// A little-endian scan with `n` packets, built by hand from the layout.
+    fn scan_bytes(n: u32, frame_id: &str) -> Vec<u8> {
+        let mut b = vec![0, 1, 0, 0];
+        b.extend(5i32.to_le_bytes());
+        b.extend(6u32.to_le_bytes());
+        b.extend((frame_id.len() as u32 + 1).to_le_bytes());
+        b.extend(frame_id.as_bytes());
+        b.push(0);
+        while (b.len() - 4) % 4 != 0 {
+            b.push(0);
+        }
+        b.extend(n.to_le_bytes());
+        for i in 0..n {
+            while (b.len() - 4) % 4 != 0 {
+                b.push(0xEE);
+            }
+            b.extend((i as i32).to_le_bytes());
+            b.extend(7u32.to_le_bytes());
+            b.extend(std::iter::repeat_n(i as u8, VELODYNE_PACKET_LEN));
+        }
+        b
+    }
+
+    #[test]
+    fn hand_built_scan_reads_back() {
+        let b = scan_bytes(3, "abc");
+        let v = ScanView::parse(&b).unwrap();
+        assert_eq!((v.stamp_ns, v.frame_id, v.len()), (5_000_000_006, "abc", 3));
+        let p: Vec<_> = v.packets().collect();
+        assert_eq!(p[2].0, 2_000_000_007);
+        assert!(p[2].1.iter().all(|&x| x == 2));
+        assert!(v.packet(3).is_none());
+    }
+
+    #[test]
+    fn every_truncation_is_an_error_not_a_panic() {
+        let b = scan_bytes(2, "velodyne");
+        for cut in 0..b.len() {
+            assert!(ScanView::parse(&b[..cut]).is_err(), "cut at {cut}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..4000)) {
+            if let Ok(v) = ScanView::parse(&bytes) {
+                // A scan that parses yields every packet it claims.
+                prop_assert_eq!(v.packets().count(), v.len());
+            }
+            let _ = parse_packet(&bytes);
+        }
+
+        #[test]
+        fn mutated_scans_never_panic(
+            n in 0u32..3,
+            id in "[a-z]{0,9}",
+            flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
+            cut in any::<usize>(),
+        ) {
+            let mut b = scan_bytes(n, &id);
+            for (at, v) in flips {
+                let i = at % b.len();
+                b[i] = v;
+            }
+            let end = cut % (b.len() + 1);
+            if let Ok(v) = ScanView::parse(&b[..end]) {
+                prop_assert_eq!(v.packets().count(), v.len());
+            }
+        }
     }
 }
