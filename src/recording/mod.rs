@@ -80,8 +80,8 @@ pub enum RecordingError {
     Cdr {
         path: String,
         msg_index: u64,
-        topic: String,
-        msg_type: String,
+        topic: Arc<str>,
+        msg_type: Arc<str>,
         source: CdrError,
     },
     #[error(
@@ -91,8 +91,8 @@ pub enum RecordingError {
     PayloadSize {
         path: String,
         msg_index: u64,
-        topic: String,
-        msg_type: String,
+        topic: Arc<str>,
+        msg_type: Arc<str>,
         expected: usize,
         found: usize,
     },
@@ -602,7 +602,7 @@ pub struct StreamStats {
 }
 
 enum PartMessages<'a> {
-    Mcap(mcap_file::McapMessages<'a>),
+    Mcap(Box<mcap_file::McapMessages<'a>>),
     Db3(db3::Db3Messages<'a>),
     Pcap(pcap::UdpMessages<'a>),
 }
@@ -648,7 +648,7 @@ impl<'a> Messages<'a> {
     fn open_part(&self, i: usize) -> PartMessages<'a> {
         let topic = self.topic.as_deref();
         match &self.rec.parts[i] {
-            Part::Mcap(p) => PartMessages::Mcap(p.messages(topic, self.base_index)),
+            Part::Mcap(p) => PartMessages::Mcap(Box::new(p.messages(topic, self.base_index))),
             Part::Db3(p) => PartMessages::Db3(p.messages(topic, self.base_index)),
             Part::Pcap(p) => {
                 let port = topic.and_then(|t| t.strip_prefix("udp/")?.parse::<u16>().ok());
@@ -734,8 +734,8 @@ impl LidarPackets<'_> {
         RecordingError::Cdr {
             path: self.messages.rec.path.clone(),
             msg_index: m.msg_index,
-            topic: m.topic.to_string(),
-            msg_type: m.msg_type.to_string(),
+            topic: m.topic.clone(),
+            msg_type: m.msg_type.clone(),
             source,
         }
     }
@@ -817,8 +817,8 @@ impl LidarPackets<'_> {
         RecordingError::PayloadSize {
             path: self.messages.rec.path.clone(),
             msg_index: m.msg_index,
-            topic: m.topic.to_string(),
-            msg_type: m.msg_type.to_string(),
+            topic: m.topic.clone(),
+            msg_type: m.msg_type.clone(),
             expected: VELODYNE_PACKET_LEN,
             found: m.data.len(),
         }

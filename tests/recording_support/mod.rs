@@ -245,7 +245,7 @@ pub fn pcapng_section(
     };
     let block = |ty: u32, body: &[u8]| {
         let mut b = body.to_vec();
-        while b.len() % 4 != 0 {
+        while !b.len().is_multiple_of(4) {
             b.push(0);
         }
         let len = 12 + b.len() as u32;
