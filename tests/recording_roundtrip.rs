@@ -378,6 +378,10 @@ fn empty_and_unknown_files_say_what_they_found() {
     std::fs::write(&junk, b"PK\x03\x04zipzip").unwrap();
     let e = open_err(&junk);
     assert!(e.contains("junk.bin") && e.contains("50 4b 03 04"), "{e}");
+    let zst = dir.path().join("bag_0.db3.zstd");
+    std::fs::write(&zst, [0x28, 0xb5, 0x2f, 0xfd, 0, 0]).unwrap();
+    let e = open_err(&zst);
+    assert!(e.contains("bag_0.db3.zstd") && e.contains("zstd"), "{e}");
     let missing = dir.path().join("nope.db3");
     assert!(open_err(&missing).contains("nope.db3"));
     // A folder without metadata.yaml
@@ -397,6 +401,12 @@ fn bad_metadata_names_the_problem() {
     write_metadata(dir.path(), "rosbag_v2_fancy", &["x.db3"]);
     let e = open_err(dir.path());
     assert!(e.contains("rosbag_v2_fancy"), "{e}");
+    write_metadata(dir.path(), "sqlite3", &["x.db3"]);
+    let meta = std::fs::read_to_string(dir.path().join("metadata.yaml")).unwrap();
+    let meta = meta.replace("compression_mode: \"\"", "compression_mode: MESSAGE");
+    std::fs::write(dir.path().join("metadata.yaml"), meta).unwrap();
+    let e = open_err(dir.path());
+    assert!(e.contains("MESSAGE"), "{e}");
     std::fs::write(dir.path().join("metadata.yaml"), "just: [text").unwrap();
     let e = open_err(dir.path());
     assert!(e.contains("metadata.yaml"), "{e}");

@@ -17,6 +17,9 @@ struct BagInfo {
     storage_identifier: String,
     #[serde(default)]
     relative_file_paths: Vec<String>,
+    /// "", "FILE" or "MESSAGE" (rosbag2 compression).
+    #[serde(default)]
+    compression_mode: String,
 }
 
 /// Storage files of a bag folder in recording order, checked to exist.
@@ -40,6 +43,14 @@ pub(crate) fn storage_files(folder: &Path) -> Result<Vec<PathBuf>, RecordingErro
                 "storage_identifier {:?} is not supported (expected sqlite3 or mcap)",
                 info.storage_identifier
             ),
+        });
+    }
+    if info.compression_mode.eq_ignore_ascii_case("message") {
+        return Err(RecordingError::Metadata {
+            path: shown,
+            message: "compression_mode MESSAGE (each message zstd-compressed) is not supported; \
+                      decompress the bag first (ros2 bag convert)"
+                .into(),
         });
     }
     if info.relative_file_paths.is_empty() {

@@ -407,6 +407,12 @@ fn open_file(path: &Path) -> Result<(Format, Part), RecordingError> {
             Format::PcapNg,
             Part::Pcap(pcap::PcapPart::open(path, file, true)?),
         )),
+        Some([0x28, 0xb5, 0x2f, 0xfd]) => Err(RecordingError::Metadata {
+            path: shown,
+            message: "zstd-compressed storage file (rosbag2 file compression); not read \
+                      directly; decompress it first (zstd -d)"
+                .into(),
+        }),
         _ => Err(RecordingError::UnknownFormat {
             path: shown,
             head: if head.is_empty() {
