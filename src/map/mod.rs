@@ -1,14 +1,311 @@
-//! (placeholder until this stage lands)
+//! Lane-level HD maps: Lanelet2 OSM and GeoJSON readers, classes from subtypes, road geometry in
+//! one metric CRS with exact (R-tree) and raster (O(1)) road queries.
+//!
+//! Flow: bytes → [`lanelet2::parse`] / [`geojson::parse`] → [`SourceMap`] (WGS84) →
+//! [`SourceMap::project`] with a [`crate::geo::Projector`] → [`RoadMap::build`] →
+//! [`RoadMap::query`] / [`raster::RasterCache`].
+//!
+//! Sign convention: the signed distance is positive inside the road area, negative outside, in
+//! metres, to the nearest road edge (boundary of the union of drivable polygons).
+
+pub mod geojson;
+pub mod lanelet2;
+pub mod raster;
+pub mod road;
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-/// `[map]` section (placeholder).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+use crate::geo::{GeoError, LatLonBox, Projector};
+
+pub use road::{Query, RoadMap};
+
+/// Errors of the map stage.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MapError {
+    #[error("XML error at byte {offset}: {message}")]
+    Xml { offset: u64, message: String },
+    #[error("{element}: attribute {attribute:?} {problem}")]
+    Attribute {
+        element: String,
+        attribute: &'static str,
+        problem: String,
+    },
+    #[error("way {way}: node {node} is not in the map")]
+    MissingNode { way: i64, node: i64 },
+    #[error("relation {relation}: member way {way} (role {role:?}) is not in the map")]
+    MissingWay {
+        relation: i64,
+        way: i64,
+        role: String,
+    },
+    #[error("lanelet {lanelet}: {problem}")]
+    Lanelet { lanelet: i64, problem: String },
+    #[error("area {area}: {problem}")]
+    Area { area: i64, problem: String },
+    #[error("GeoJSON: {0}")]
+    GeoJson(String),
+    #[error("GeoJSON feature {index}: {problem}")]
+    Feature { index: usize, problem: String },
+    #[error("{id}: invalid geometry: {problem}")]
+    InvalidGeometry { id: String, problem: String },
+    #[error("the map has no drivable road ({features} features, {road} of class road)")]
+    NoRoad { features: usize, road: usize },
+    #[error("{id}: {source}")]
+    Projection {
+        id: String,
+        #[source]
+        source: GeoError,
+    },
+}
+
+/// Cell/point class. The numeric values are those written into grids.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum Class {
+    NotRoad = 0,
+    Road = 1,
+    DontCare = 255,
+}
+
+impl Class {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Class::NotRoad => "not_road",
+            Class::Road => "road",
+            Class::DontCare => "dont_care",
+        }
+    }
+}
+
+/// `[map]` section: classes and projection.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct MapConfig {}
+pub struct MapConfig {
+    /// Metric CRS for map and GNSS: `"utm"` (zone of the map centre), `"local"` (transverse
+    /// Mercator at the map centre), or any PROJ string / `AUTHORITY:CODE` such as `"EPSG:2154"`.
+    /// Default `"utm"`.
+    pub crs: String,
+    /// Lanelet2 subtypes (and area subtypes) that are drivable road. Default
+    /// `["road", "highway", "play_street", "emergency_lane", "crosswalk"]` (crosswalks lie on the
+    /// carriageway). Lanelets without a subtype tag are `road`, as in Lanelet2.
+    pub road_subtypes: Vec<String>,
+    /// Subtypes labelled do-not-care, as the paper treats reserved bus lanes. Default
+    /// `["bus_lane"]`. Every other subtype (walkway, stairs, bicycle_lane, …) is not road.
+    pub dont_care_subtypes: Vec<String>,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        MapConfig {
+            crs: "utm".into(),
+            road_subtypes: [
+                "road",
+                "highway",
+                "play_street",
+                "emergency_lane",
+                "crosswalk",
+            ]
+            .map(String::from)
+            .to_vec(),
+            dont_care_subtypes: vec!["bus_lane".into()],
+        }
+    }
+}
 
 impl MapConfig {
     pub fn validate(&self) -> Result<(), String> {
+        if self.crs.trim().is_empty() {
+            return Err("crs is empty (use \"utm\", \"local\" or a PROJ/EPSG definition)".into());
+        }
+        if let Some(s) = self
+            .road_subtypes
+            .iter()
+            .find(|s| self.dont_care_subtypes.contains(s))
+        {
+            return Err(format!(
+                "subtype {s:?} is in both road_subtypes and dont_care_subtypes"
+            ));
+        }
         Ok(())
+    }
+
+    /// The classes as plain data for the readers.
+    pub fn classes(&self) -> ClassRules {
+        ClassRules {
+            road: self.road_subtypes.clone(),
+            dont_care: self.dont_care_subtypes.clone(),
+        }
+    }
+}
+
+/// Subtype → class rules.
+#[derive(Debug, Clone)]
+pub struct ClassRules {
+    pub road: Vec<String>,
+    pub dont_care: Vec<String>,
+}
+
+impl Default for ClassRules {
+    fn default() -> Self {
+        MapConfig::default().classes()
+    }
+}
+
+impl ClassRules {
+    pub fn class_of(&self, subtype: &str) -> Class {
+        if self.road.iter().any(|s| s == subtype) {
+            Class::Road
+        } else if self.dont_care.iter().any(|s| s == subtype) {
+            Class::DontCare
+        } else {
+            Class::NotRoad
+        }
+    }
+}
+
+/// A map position, WGS84 degrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LatLon {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+}
+
+/// Geometry of one map element in WGS84.
+#[derive(Debug, Clone)]
+pub enum Shape {
+    /// A lanelet: left and right bounds (either may run against the other; fixed on build).
+    Lanelet {
+        left: Vec<LatLon>,
+        right: Vec<LatLon>,
+    },
+    /// Polygons (each: exterior ring, then holes), rings closed or not.
+    Polygons(Vec<Vec<Vec<LatLon>>>),
+}
+
+/// One classified map element.
+#[derive(Debug, Clone)]
+pub struct Feature {
+    /// Names the element in errors: `lanelet 12`, `area -3`, `feature 4`.
+    pub id: String,
+    pub subtype: String,
+    pub class: Class,
+    pub shape: Shape,
+}
+
+/// Map format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MapFormat {
+    Lanelet2,
+    GeoJson,
+}
+
+/// A map as read, in WGS84, before projection.
+#[derive(Debug, Clone)]
+pub struct SourceMap {
+    pub format: MapFormat,
+    pub features: Vec<Feature>,
+    /// Lanelets (or GeoJSON features) by subtype/class.
+    pub lanelets_by_subtype: BTreeMap<String, usize>,
+    pub areas: usize,
+    pub regulatory_elements: usize,
+    pub nodes: usize,
+    pub ways: usize,
+}
+
+/// A feature's geometry in the metric CRS: (east_m, north_m).
+#[derive(Debug, Clone)]
+pub enum MetricShape {
+    Lanelet {
+        left: Vec<[f64; 2]>,
+        right: Vec<[f64; 2]>,
+    },
+    Polygons(Vec<Vec<Vec<[f64; 2]>>>),
+}
+
+/// One classified element in the metric CRS.
+#[derive(Debug, Clone)]
+pub struct MetricFeature {
+    pub id: String,
+    pub class: Class,
+    pub shape: MetricShape,
+}
+
+impl SourceMap {
+    /// Bounding box of every feature's coordinates; None for a map without features.
+    pub fn extent(&self) -> Option<LatLonBox> {
+        let mut b: Option<LatLonBox> = None;
+        let mut add = |p: &LatLon| {
+            let bb = b.get_or_insert(LatLonBox {
+                lat_min_deg: p.lat_deg,
+                lon_min_deg: p.lon_deg,
+                lat_max_deg: p.lat_deg,
+                lon_max_deg: p.lon_deg,
+            });
+            bb.lat_min_deg = bb.lat_min_deg.min(p.lat_deg);
+            bb.lat_max_deg = bb.lat_max_deg.max(p.lat_deg);
+            bb.lon_min_deg = bb.lon_min_deg.min(p.lon_deg);
+            bb.lon_max_deg = bb.lon_max_deg.max(p.lon_deg);
+        };
+        for f in &self.features {
+            match &f.shape {
+                Shape::Lanelet { left, right } => left.iter().chain(right).for_each(&mut add),
+                Shape::Polygons(ps) => ps.iter().flatten().flatten().for_each(&mut add),
+            }
+        }
+        b
+    }
+
+    /// Project every feature with `projector`.
+    pub fn project(&self, projector: &Projector) -> Result<Vec<MetricFeature>, MapError> {
+        let mut out = Vec::with_capacity(self.features.len());
+        for f in &self.features {
+            let pr = |pts: &[LatLon]| -> Result<Vec<[f64; 2]>, MapError> {
+                pts.iter()
+                    .map(|p| {
+                        projector
+                            .forward(p.lat_deg, p.lon_deg)
+                            .map(|(e, n)| [e, n])
+                            .map_err(|source| MapError::Projection {
+                                id: f.id.clone(),
+                                source,
+                            })
+                    })
+                    .collect()
+            };
+            let shape = match &f.shape {
+                Shape::Lanelet { left, right } => MetricShape::Lanelet {
+                    left: pr(left)?,
+                    right: pr(right)?,
+                },
+                Shape::Polygons(ps) => MetricShape::Polygons(
+                    ps.iter()
+                        .map(|rings| rings.iter().map(|r| pr(r)).collect())
+                        .collect::<Result<_, _>>()?,
+                ),
+            };
+            out.push(MetricFeature {
+                id: f.id.clone(),
+                class: f.class,
+                shape,
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// Read a map from bytes: Lanelet2 OSM when it starts like XML, GeoJSON when like JSON.
+pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
+    let first = bytes
+        .iter()
+        .copied()
+        .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
+    match first {
+        Some(b'{') => geojson::parse(bytes, rules),
+        _ => lanelet2::parse(bytes, rules),
     }
 }
