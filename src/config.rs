@@ -27,6 +27,8 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// Recording input (pcap ports).
+    pub recording: crate::recording::RecordingConfig,
     /// Velodyne decoding and scan assembly.
     pub decode: crate::sensor::velodyne::DecodeConfig,
     /// HD map reading, classes and projection.
@@ -73,6 +75,7 @@ impl Config {
                 message,
             }
         };
+        self.recording.validate().map_err(invalid("recording"))?;
         self.decode.validate().map_err(invalid("decode"))?;
         self.map.validate().map_err(invalid("map"))?;
         self.grid.validate().map_err(invalid("grid"))?;

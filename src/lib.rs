@@ -12,6 +12,7 @@ pub mod error;
 pub mod geo;
 pub mod grid;
 pub mod map;
+pub mod pipeline;
 pub mod recording;
 pub mod sensor;
 pub mod sim;

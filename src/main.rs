@@ -3,6 +3,12 @@ use labeler::cli::Cli;
 use labeler::error::{exit, Outcome};
 
 fn main() {
+    // Die quietly on a closed pipe (`labeler inspect x --json | head`), as other CLI tools do.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {

@@ -121,3 +121,77 @@ pub fn progress_bar(len: Option<u64>, what: &str, ctx: &Ctx) -> indicatif::Progr
     }
     bar
 }
+
+/// Decoder settings shared by the commands that decode Velodyne data; each overrides the
+/// `[decode]` key of the same name in the config.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SensorArgs {
+    /// Sensor model, overriding the packets' product id: VLP-32C, VLP-16 or HDL-32E.
+    #[arg(long, value_name = "MODEL")]
+    pub sensor: Option<String>,
+    /// ROS velodyne_pointcloud calibration YAML (default: the model's built-in table).
+    #[arg(long, value_name = "YAML")]
+    pub calibration: Option<PathBuf>,
+    /// Azimuth where one rotation ends and the next begins, degrees [0, 360)
+    /// (0 = forward, clockwise seen from above).
+    #[arg(long, value_name = "DEG")]
+    pub cut_azimuth: Option<f64>,
+    /// Drop points at or below this range, metres (default 0.3).
+    #[arg(long, value_name = "M")]
+    pub min_range: Option<f64>,
+    /// Drop points at or beyond this range, metres (default 300).
+    #[arg(long, value_name = "M")]
+    pub max_range: Option<f64>,
+    /// Dual-return data: keep "all" returns (flagged), only "strongest" or only "last".
+    #[arg(long, value_name = "WHICH")]
+    pub returns: Option<Returns>,
+    /// Range-image columns per rotation (default 1800 = 0.2°).
+    #[arg(long, value_name = "N")]
+    pub columns: Option<usize>,
+}
+
+impl SensorArgs {
+    /// `base` with these overrides, checked.
+    pub fn apply(
+        &self,
+        base: &crate::sensor::velodyne::DecodeConfig,
+    ) -> Result<crate::sensor::velodyne::DecodeConfig, UsageError> {
+        let mut c = base.clone();
+        if let Some(s) = &self.sensor {
+            c.sensor = Some(s.clone());
+        }
+        if let Some(p) = &self.calibration {
+            c.calibration = Some(p.clone());
+        }
+        if let Some(v) = self.cut_azimuth {
+            c.cut_azimuth_deg = v;
+        }
+        if let Some(v) = self.min_range {
+            c.min_range_m = v;
+        }
+        if let Some(v) = self.max_range {
+            c.max_range_m = v;
+        }
+        if let Some(v) = self.returns {
+            use crate::sensor::velodyne::ReturnFilter;
+            c.returns = match v {
+                Returns::All => ReturnFilter::All,
+                Returns::Strongest => ReturnFilter::Strongest,
+                Returns::Last => ReturnFilter::Last,
+            };
+        }
+        if let Some(v) = self.columns {
+            c.columns = v;
+        }
+        c.validate().map_err(UsageError)?;
+        Ok(c)
+    }
+}
+
+/// `--returns` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Returns {
+    All,
+    Strongest,
+    Last,
+}

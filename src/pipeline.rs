@@ -1,0 +1,323 @@
+//! The stages chained over one recording. Each step is one plain call; nothing here prints.
+//!
+//! Decoding (used by `inspect` and `decode`):
+//! 1. recording::open → stream of Velodyne packets with recorder stamps (one message at a time);
+//! 2. the first packet fixes the model (unless overridden) and so the built-in calibration;
+//! 3. ScanAssembler turns packets into rotations cut at the configured azimuth;
+//! 4. each finished rotation goes to the caller (write it, count it), then is dropped.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::recording::{self, Recording, RecordingConfig, RecordingError};
+use crate::sensor::velodyne::{
+    self, Calibration, Counters, DecodeConfig, Model, ReturnMode, Scan, ScanAssembler,
+    VelodyneError,
+};
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    #[error("{path}: {source}")]
+    Velodyne {
+        path: String,
+        source: VelodyneError,
+    },
+    #[error("calibration {path}: {source}")]
+    CalibrationRead {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("calibration {path}: {source}")]
+    CalibrationParse {
+        path: PathBuf,
+        source: VelodyneError,
+    },
+    #[error("{path}: topic {topic} holds no Velodyne data packet that decodes ({skipped} skipped)")]
+    NoPackets {
+        path: String,
+        topic: String,
+        skipped: u64,
+    },
+    #[error("{0}")]
+    Sink(String),
+}
+
+/// A skipped record, for the end-of-run report.
+#[derive(Debug, Clone, Serialize)]
+pub struct Skip {
+    /// Bag message or pcap frame index.
+    pub msg_index: Option<u64>,
+    pub reason: String,
+}
+
+/// What decoding a recording found, for summaries.
+#[derive(Debug, Clone, Serialize)]
+pub struct DecodeSummary {
+    pub file: String,
+    pub format: String,
+    pub topic: String,
+    pub model: String,
+    pub return_mode: String,
+    pub calibration: String,
+    pub cut_azimuth_deg: f64,
+    pub packets: u64,
+    pub corrupt_packets: u64,
+    pub duplicate_packets: u64,
+    pub out_of_order_packets: u64,
+    pub gaps: u64,
+    pub dropped_packets: u64,
+    pub late_points: u64,
+    /// Bag messages or pcap frames that could not be read or unpacked.
+    pub bad_messages: u64,
+    /// True when the file ended in a way that stopped reading early (truncation).
+    pub truncated: bool,
+    pub rotations: u64,
+    pub complete_rotations: u64,
+    pub partial_rotations: u64,
+    pub points: u64,
+    /// Median RPM over complete rotations (all rotations when none is complete).
+    pub rpm: Option<f64>,
+    /// Mean packets per complete rotation.
+    pub packets_per_rotation: Option<f64>,
+    pub first_stamp_ns: Option<i64>,
+    pub last_stamp_ns: Option<i64>,
+    /// The first skipped records with their reasons (at most 20).
+    pub skips: Vec<Skip>,
+}
+
+impl DecodeSummary {
+    /// Records lost: what makes a run end with exit code 3.
+    pub fn lost(&self) -> u64 {
+        self.corrupt_packets + self.dropped_packets + self.bad_messages + self.truncated as u64
+    }
+}
+
+const MAX_SKIPS: usize = 20;
+
+/// The calibration for `model`: the configured YAML file, else the built-in table.
+pub fn resolve_calibration(
+    config: &DecodeConfig,
+    model: Model,
+) -> Result<(Calibration, String), PipelineError> {
+    match &config.calibration {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|source| PipelineError::CalibrationRead {
+                    path: path.clone(),
+                    source,
+                })?;
+            let calib = Calibration::from_ros_yaml(&text).map_err(|source| {
+                PipelineError::CalibrationParse {
+                    path: path.clone(),
+                    source,
+                }
+            })?;
+            calib
+                .check_model(model)
+                .map_err(|source| PipelineError::CalibrationParse {
+                    path: path.clone(),
+                    source,
+                })?;
+            Ok((calib, path.display().to_string()))
+        }
+        None => Ok((Calibration::builtin(model), format!("built-in {model}"))),
+    }
+}
+
+/// Open `path` and decode its Velodyne stream, handing each rotation to `on_scan` as soon as
+/// it is complete (memory holds one message and the open rotations only).
+pub fn decode_recording(
+    path: &Path,
+    topic: Option<&str>,
+    rec_config: &RecordingConfig,
+    config: &DecodeConfig,
+    mut on_scan: impl FnMut(Scan) -> Result<(), String>,
+) -> Result<DecodeSummary, PipelineError> {
+    let rec = recording::open_with(path, rec_config)?;
+    decode_opened(&rec, topic, config, &mut on_scan)
+}
+
+/// [`decode_recording`] on an opened recording.
+pub fn decode_opened(
+    rec: &Recording,
+    topic: Option<&str>,
+    config: &DecodeConfig,
+    on_scan: &mut dyn FnMut(Scan) -> Result<(), String>,
+) -> Result<DecodeSummary, PipelineError> {
+    let file = rec.path().to_string();
+    let topic = rec.lidar_topic(topic)?;
+    let mut packets = rec.lidar_packets(Some(&topic))?;
+    let override_model = config
+        .sensor_model()
+        .map_err(|source| PipelineError::Velodyne {
+            path: file.clone(),
+            source,
+        })?;
+
+    let mut skips: Vec<Skip> = Vec::new();
+    let record_skip = |skips: &mut Vec<Skip>, msg_index: Option<u64>, reason: String| {
+        log::warn!(
+            "{file}: skipped {}: {reason}",
+            msg_index.map_or("record".to_string(), |i| format!("message {i}"))
+        );
+        if skips.len() < MAX_SKIPS {
+            skips.push(Skip { msg_index, reason });
+        }
+    };
+
+    let mut assembler: Option<ScanAssembler> = None;
+    let mut calibration_name = String::new();
+    let mut return_mode: Option<ReturnMode> = None;
+    let mut model: Option<Model> = None;
+    let mut tally = Tally::default();
+    let mut unusable_before_model = 0u64;
+
+    for item in packets.by_ref() {
+        let packet = match item {
+            Ok(p) => p,
+            Err(e) => {
+                record_skip(&mut skips, None, e.to_string());
+                continue;
+            }
+        };
+        if assembler.is_none() {
+            // The first packet that parses decides the model (and so the calibration).
+            let info = match velodyne::packet_info(&packet.data) {
+                Ok(info) => info,
+                Err(e) => {
+                    unusable_before_model += 1;
+                    record_skip(&mut skips, Some(packet.msg_index), e.to_string());
+                    continue;
+                }
+            };
+            let m = match override_model {
+                Some(m) => m,
+                None => match info.model {
+                    Ok(m) => m,
+                    Err(e) => {
+                        unusable_before_model += 1;
+                        record_skip(&mut skips, Some(packet.msg_index), e.to_string());
+                        continue;
+                    }
+                },
+            };
+            let (calib, name) = resolve_calibration(config, m)?;
+            calibration_name = name;
+            model = Some(m);
+            return_mode = Some(info.return_mode);
+            assembler = Some(
+                ScanAssembler::new(config, m, override_model.is_some(), &calib).map_err(
+                    |source| PipelineError::Velodyne {
+                        path: file.clone(),
+                        source,
+                    },
+                )?,
+            );
+        }
+        let Some(asm) = assembler.as_mut() else {
+            continue;
+        };
+        match asm.push(packet.stamp_ns, &packet.data) {
+            Ok(scans) => {
+                for scan in scans {
+                    tally.add(&scan);
+                    on_scan(scan).map_err(PipelineError::Sink)?;
+                }
+            }
+            Err(e) => record_skip(&mut skips, Some(packet.msg_index), e.to_string()),
+        }
+    }
+    let stats = packets.stats();
+    let Some(mut asm) = assembler else {
+        return Err(PipelineError::NoPackets {
+            path: file,
+            topic,
+            skipped: unusable_before_model + stats.errors,
+        });
+    };
+    for scan in asm.finish() {
+        tally.add(&scan);
+        on_scan(scan).map_err(PipelineError::Sink)?;
+    }
+    let c: Counters = asm.counters();
+    let model = model.map(Model::as_str).unwrap_or("unknown");
+    Ok(DecodeSummary {
+        file,
+        format: rec.format().to_string(),
+        topic,
+        model: model.to_string(),
+        return_mode: return_mode.map(ReturnMode::as_str).unwrap_or("unknown").to_string(),
+        calibration: calibration_name,
+        cut_azimuth_deg: config.cut_azimuth_deg,
+        packets: c.packets,
+        corrupt_packets: c.corrupt + unusable_before_model,
+        duplicate_packets: c.duplicates,
+        out_of_order_packets: c.out_of_order,
+        gaps: c.gaps,
+        dropped_packets: c.dropped_packets,
+        late_points: c.late_points,
+        bad_messages: stats.errors,
+        truncated: stats.truncated,
+        rotations: tally.rotations,
+        complete_rotations: tally.complete,
+        partial_rotations: tally.rotations - tally.complete,
+        points: tally.points,
+        rpm: tally.median_rpm(),
+        packets_per_rotation: (tally.complete > 0)
+            .then(|| tally.complete_packets as f64 / tally.complete as f64),
+        first_stamp_ns: tally.first_ns,
+        last_stamp_ns: tally.last_ns,
+        skips,
+    })
+}
+
+#[derive(Default)]
+struct Tally {
+    rotations: u64,
+    complete: u64,
+    complete_packets: u64,
+    points: u64,
+    rpm_complete: Vec<f32>,
+    rpm_all: Vec<f32>,
+    first_ns: Option<i64>,
+    last_ns: Option<i64>,
+}
+
+impl Tally {
+    fn add(&mut self, scan: &Scan) {
+        self.rotations += 1;
+        self.points += scan.points.len() as u64;
+        if let Some(rpm) = scan.rpm {
+            self.rpm_all.push(rpm);
+            if scan.complete {
+                self.rpm_complete.push(rpm);
+            }
+        }
+        if scan.complete {
+            self.complete += 1;
+            self.complete_packets += scan.packets as u64;
+        }
+        if !scan.points.is_empty() {
+            self.first_ns = Some(self.first_ns.map_or(scan.start_ns, |f| f.min(scan.start_ns)));
+            self.last_ns = Some(self.last_ns.map_or(scan.end_ns, |l| l.max(scan.end_ns)));
+        }
+    }
+
+    fn median_rpm(&self) -> Option<f64> {
+        let v = if self.rpm_complete.is_empty() {
+            &self.rpm_all
+        } else {
+            &self.rpm_complete
+        };
+        if v.is_empty() {
+            return None;
+        }
+        let mut v = v.clone();
+        v.sort_by(f32::total_cmp);
+        Some(v[v.len() / 2] as f64)
+    }
+}
