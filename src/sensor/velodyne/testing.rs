@@ -43,22 +43,8 @@ impl Synth {
         self.start_toh_us + k as f64 * self.packet_period_us()
     }
 
-    /// Firing time of channel `ch` in firing `firing` of packet `k` after packet 0, µs.
-    pub fn firing_time_us(&self, k: u64, firing: usize, ch: usize) -> f64 {
-        self.packet_toh_us(k) - self.start_toh_us
-            + self.model.block_duration_us() * firing as f64
-            + self.model.channel_offset_us(ch)
-    }
-
-    /// True (continuous) azimuth of channel `ch` in firing `firing` of packet `k`, degrees in
-    /// [0, 360), before any rot_correction: the constant rate applied to the firing time.
-    pub fn true_azimuth_deg(&self, k: u64, firing: usize, ch: usize) -> f64 {
-        let rate_cdeg_per_us = self.step_cdeg as f64 / self.model.block_duration_us();
-        let a = self.start_az_cdeg as f64 + rate_cdeg_per_us * self.firing_time_us(k, firing, ch);
-        (a / 100.0).rem_euclid(360.0)
-    }
-
-    fn block_azimuth_cdeg(&self, k: u64, firing: usize) -> u16 {
+    /// Block azimuth of firing `firing` of packet `k`, 0.01°.
+    pub fn block_azimuth_cdeg(&self, k: u64, firing: usize) -> u16 {
         let f = k * self.firings_per_packet() as u64 + firing as u64;
         ((self.start_az_cdeg as u64 + self.step_cdeg as u64 * f) % 36000) as u16
     }
