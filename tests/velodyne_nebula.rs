@@ -25,7 +25,10 @@ fn real(rel: &str) -> Option<PathBuf> {
 }
 
 /// Packets of every VelodyneScan message: (bag message stamp, [(packet stamp ns, bytes)]).
-fn read_db3(path: &PathBuf) -> Vec<(i64, Vec<(i64, Vec<u8>)>)> {
+/// (packet stamp ns, 1206 bytes).
+type Packet = (i64, Vec<u8>);
+
+fn read_db3(path: &PathBuf) -> Vec<(i64, Vec<Packet>)> {
     let conn =
         rusqlite::Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
             .unwrap();
@@ -44,7 +47,7 @@ fn read_db3(path: &PathBuf) -> Vec<(i64, Vec<(i64, Vec<u8>)>)> {
 }
 
 /// Hand-written CDR reader for velodyne_msgs/VelodyneScan (alignment relative to byte 4).
-fn parse_velodyne_scan(data: &[u8]) -> Vec<(i64, Vec<u8>)> {
+fn parse_velodyne_scan(data: &[u8]) -> Vec<Packet> {
     let body = &data[4..];
     let u32_at = |o: usize| u32::from_le_bytes(body[o..o + 4].try_into().unwrap());
     let align = |o: usize| (o + 3) & !3;

@@ -55,6 +55,10 @@ fn raw_distance(k: u64, firing: usize, ch: usize, which: usize) -> u16 {
     }
 }
 
+type Packets = Vec<(i64, [u8; 1206])>;
+/// Expected point by (laser id, stamp ns, return flags).
+type Expected = HashMap<(u8, i64, u8), Expect>;
+
 struct Expect {
     xyz: [f64; 3],
     range_m: f64,
@@ -63,12 +67,7 @@ struct Expect {
 }
 
 /// Packets, recorder stamps and the expected point of every (laser, stamp, return flags).
-fn stream(
-    synth: &Synth,
-    n: u64,
-    hour_base_ns: i64,
-    config: &DecodeConfig,
-) -> (Vec<(i64, [u8; 1206])>, HashMap<(u8, i64, u8), Expect>) {
+fn stream(synth: &Synth, n: u64, hour_base_ns: i64, config: &DecodeConfig) -> (Packets, Expected) {
     let model = synth.model;
     let cal = Calibration::builtin(model);
     let dual = synth.mode == ReturnMode::Dual;
@@ -79,7 +78,7 @@ fn stream(
         let p = synth.packet(k, |f, ch| {
             let last = raw_distance(k, f, ch, 0);
             // Dual: a third of the firings have identical returns.
-            let strongest = if (k as usize + f + ch) % 3 == 0 {
+            let strongest = if (k as usize + f + ch).is_multiple_of(3) {
                 last
             } else {
                 raw_distance(k, f, ch, 1)
@@ -103,7 +102,7 @@ fn stream(
                 let a = az_unwrapped.to_radians();
                 let w = l.vert_correction_rad;
                 let last = raw_distance(k, f, ch, 0);
-                let strongest = if (k as usize + f + ch) % 3 == 0 {
+                let strongest = if (k as usize + f + ch).is_multiple_of(3) {
                     last
                 } else {
                     raw_distance(k, f, ch, 1)
@@ -151,11 +150,7 @@ fn stream(
     (packets, expect)
 }
 
-fn run(
-    synth: &Synth,
-    n: u64,
-    config: &DecodeConfig,
-) -> (Vec<Scan>, ScanAssembler, HashMap<(u8, i64, u8), Expect>) {
+fn run(synth: &Synth, n: u64, config: &DecodeConfig) -> (Vec<Scan>, ScanAssembler, Expected) {
     let hour_base = 490_000 * HOUR_NS / 1000 * 1000; // some hour in 2025
     let (packets, expect) = stream(synth, n, hour_base, config);
     let model = synth.model;

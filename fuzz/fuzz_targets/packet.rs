@@ -16,7 +16,8 @@ fuzz_target!(|data: &[u8]| {
     let model = [Model::Vlp32c, Model::Vlp16, Model::Hdl32e][data[8] as usize % 3];
     let forced = data[8] & 0x80 != 0;
     let config = DecodeConfig::default();
-    let Ok(mut asm) = ScanAssembler::new(&config, model, forced, &Calibration::builtin(model)) else {
+    let Ok(mut asm) = ScanAssembler::new(&config, model, forced, &Calibration::builtin(model))
+    else {
         return;
     };
     for (i, chunk) in data[9..].chunks(1206).enumerate() {
