@@ -69,8 +69,8 @@ fn parse_velodyne_scan(data: &[u8]) -> Vec<Packet> {
     packets
 }
 
-/// x, y, z of a binary PCD, located by its FIELDS/SIZE/COUNT header.
-fn read_pcd_xyz(path: &PathBuf) -> Vec<[f32; 3]> {
+/// x, y, z and nebula's return_type of a binary PCD, located by its FIELDS/SIZE/COUNT header.
+fn read_pcd(path: &PathBuf) -> (Vec<[f32; 3]>, Vec<u8>) {
     let bytes = std::fs::read(path).unwrap();
     let mut pos = 0;
     let (mut fields, mut sizes, mut counts, mut n) = (vec![], vec![], vec![], 0usize);
@@ -101,13 +101,16 @@ fn read_pcd_xyz(path: &PathBuf) -> Vec<[f32; 3]> {
     let stride: usize = sizes.iter().zip(&counts).map(|(s, c)| s * c).sum();
     let (ox, oy, oz) = (offset_of("x"), offset_of("y"), offset_of("z"));
     assert_eq!(bytes.len() - pos, n * stride, "PCD payload size");
+    let ort = offset_of("return_type");
     let f = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
-    (0..n)
+    let xyz = (0..n)
         .map(|i| {
             let b = pos + i * stride;
             [f(b + ox), f(b + oy), f(b + oz)]
         })
-        .collect()
+        .collect();
+    let types = (0..n).map(|i| bytes[pos + i * stride + ort]).collect();
+    (xyz, types)
 }
 
 fn nebula_config() -> DecodeConfig {
@@ -154,7 +157,7 @@ fn matches_nebula_reference_scan() {
         return;
     };
     let calib = Calibration::from_ros_yaml(&std::fs::read_to_string(yaml).unwrap()).unwrap();
-    let reference = read_pcd_xyz(&pcd);
+    let (reference, return_types) = read_pcd(&pcd);
     let scans = decode_bag(&db3, &calib);
     // The reference is the bag's last full rotation: the last complete scan (the stream
     // ends a few firings past the cut; those points start a partial scan of their own).
@@ -179,14 +182,31 @@ fn matches_nebula_reference_scan() {
         (n - n_ref).abs() / n_ref < 0.01,
         "point count {n} vs nebula {n_ref}"
     );
-    // Every reference point has a decoded point within 2 cm (brute force over one scan).
-    let ours: Vec<[f32; 3]> = scan.points.iter().map(|p| [p.x_m, p.y_m, p.z_m]).collect();
+    // Every reference point has a decoded point within 2 cm (2 cm hash grid, 27 cells).
+    let cell = |p: [f32; 3]| p.map(|v| (v / 0.02).floor() as i32);
+    let mut grid: std::collections::HashMap<[i32; 3], Vec<[f32; 3]>> = Default::default();
+    for p in &scan.points {
+        let xyz = [p.x_m, p.y_m, p.z_m];
+        grid.entry(cell(xyz)).or_default().push(xyz);
+    }
     let near = reference
         .iter()
         .filter(|r| {
-            ours.iter().any(|o| {
-                let d2 = (o[0] - r[0]).powi(2) + (o[1] - r[1]).powi(2) + (o[2] - r[2]).powi(2);
-                d2 < 0.02 * 0.02
+            let c = cell(**r);
+            (-1..=1).any(|dx| {
+                (-1..=1).any(|dy| {
+                    (-1..=1).any(|dz| {
+                        grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                            .is_some_and(|v| {
+                                v.iter().any(|o| {
+                                    let d2 = (o[0] - r[0]).powi(2)
+                                        + (o[1] - r[1]).powi(2)
+                                        + (o[2] - r[2]).powi(2);
+                                    d2 < 0.02 * 0.02
+                                })
+                            })
+                    })
+                })
             })
         })
         .count() as f64;
@@ -195,7 +215,17 @@ fn matches_nebula_reference_scan() {
         near / n_ref >= 0.99,
         "only {near} of {n_ref} reference points matched"
     );
-    // Dual returns: both flags occur, and a point flagged both stands for identical returns.
+    // nebula's return_type 6 (IDENTICAL: one valid return, or two equal ones) is our point
+    // flagged both.
+    let identical_ref = return_types.iter().filter(|&&t| t == 6).count() as f64;
+    let identical = scan
+        .points
+        .iter()
+        .filter(|p| p.returns == RETURN_LAST | RETURN_STRONGEST)
+        .count() as f64;
+    eprintln!("identical returns: reference {identical_ref}, ours {identical}");
+    assert!((identical - identical_ref).abs() / identical_ref < 0.01);
+    // Dual returns: both single flags occur too.
     assert!(scan.points.iter().any(|p| p.returns == RETURN_LAST));
     assert!(scan.points.iter().any(|p| p.returns == RETURN_STRONGEST));
     assert!(scan

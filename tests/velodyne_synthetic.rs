@@ -115,8 +115,10 @@ fn stream(synth: &Synth, n: u64, hour_base_ns: i64, config: &DecodeConfig) -> (P
                         RETURN_STRONGEST
                     };
                     returns.push((last, flag));
-                } else if last == strongest {
+                } else if last == strongest || strongest == 0 {
                     returns.push((last, RETURN_LAST | RETURN_STRONGEST));
+                } else if last == 0 {
+                    returns.push((strongest, RETURN_LAST | RETURN_STRONGEST));
                 } else {
                     returns.push((last, RETURN_LAST));
                     returns.push((strongest, RETURN_STRONGEST));

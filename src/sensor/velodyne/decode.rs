@@ -172,27 +172,22 @@ impl Decoder {
                 } else {
                     let last = p.distance_raw(b, ch);
                     let strongest = p.distance_raw(b + 1, ch);
-                    // Identical returns are one point flagged both (kept from the last block).
-                    let flags = if last == strongest {
-                        RETURN_LAST | RETURN_STRONGEST
+                    const BOTH: u8 = RETURN_LAST | RETURN_STRONGEST;
+                    // A firing's only valid return, or two identical ones, is one point flagged
+                    // both (from the last-return block when it has it), as nebula does.
+                    let (first, second) = if last == strongest || strongest == 0 {
+                        ((b, BOTH), None)
+                    } else if last == 0 {
+                        ((b + 1, BOTH), None)
                     } else {
-                        RETURN_LAST
+                        ((b, RETURN_LAST), Some((b + 1, RETURN_STRONGEST)))
                     };
-                    if self.keep(flags) {
-                        self.push_point(p, b, ch, laser_id, az, stamp_ns, flags, out, blocks);
-                    }
-                    if last != strongest && self.keep(RETURN_STRONGEST) {
-                        self.push_point(
-                            p,
-                            b + 1,
-                            ch,
-                            laser_id,
-                            az,
-                            stamp_ns,
-                            RETURN_STRONGEST,
-                            out,
-                            blocks,
-                        );
+                    for (block, flags) in std::iter::once(first).chain(second) {
+                        if self.keep(flags) {
+                            self.push_point(
+                                p, block, ch, laser_id, az, stamp_ns, flags, out, blocks,
+                            );
+                        }
                     }
                 }
             }
