@@ -279,3 +279,83 @@ pub fn resolve_model(override_model: Option<Model>, product_id: u8) -> Result<Mo
         None => Model::from_product_id(product_id),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_names_and_ids() {
+        for m in [Model::Vlp32c, Model::Vlp16, Model::Hdl32e] {
+            assert_eq!(Model::from_product_id(m.product_id()), Ok(m));
+            assert_eq!(m.as_str().parse::<Model>().unwrap(), m);
+            assert_eq!(m.as_str().to_lowercase().parse::<Model>().unwrap(), m);
+        }
+        assert_eq!("vlp32c".parse::<Model>().unwrap(), Model::Vlp32c);
+        assert_eq!(
+            Model::from_product_id(0x24),
+            Err(RawError::UnknownProduct { found: 0x24 })
+        );
+        let e = "VLP-64".parse::<Model>().unwrap_err().to_string();
+        assert!(e.contains("VLP-64"), "{e}");
+    }
+
+    #[test]
+    fn return_mode_bytes() {
+        for m in [ReturnMode::Strongest, ReturnMode::Last, ReturnMode::Dual] {
+            assert_eq!(ReturnMode::from_byte(m.byte()), Ok(m));
+        }
+        assert_eq!(ReturnMode::Dual.as_str(), "dual");
+        assert!(ReturnMode::from_byte(0x3A).is_err());
+    }
+
+    #[test]
+    fn config_defaults_valid_and_bad_values_named() {
+        DecodeConfig::default().validate().unwrap();
+        let bad = [
+            (
+                DecodeConfig {
+                    cut_azimuth_deg: 360.0,
+                    ..Default::default()
+                },
+                "cut_azimuth_deg = 360",
+            ),
+            (
+                DecodeConfig {
+                    min_range_m: -1.0,
+                    ..Default::default()
+                },
+                "min_range_m = -1",
+            ),
+            (
+                DecodeConfig {
+                    max_range_m: 0.1,
+                    ..Default::default()
+                },
+                "max_range_m = 0.1",
+            ),
+            (
+                DecodeConfig {
+                    columns: 0,
+                    ..Default::default()
+                },
+                "columns = 0",
+            ),
+            (
+                DecodeConfig {
+                    sensor: Some("VLP-64".into()),
+                    ..Default::default()
+                },
+                "VLP-64",
+            ),
+        ];
+        for (c, want) in bad {
+            let e = c.validate().unwrap_err();
+            assert!(e.contains(want), "{e} should mention {want}");
+        }
+        let c: DecodeConfig =
+            toml::from_str("returns = \"strongest\"\nsensor = \"vlp16\"").unwrap();
+        assert_eq!(c.returns, ReturnFilter::Strongest);
+        assert_eq!(c.sensor_model().unwrap(), Some(Model::Vlp16));
+    }
+}

@@ -49,9 +49,13 @@ impl RangeImage {
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
         for (i, p) in scan.points.iter().enumerate() {
-            let mut phase = (p.azimuth_deg - cut) % 360.0;
+            // Azimuth and cut are both in [0, 360): one branch wraps (no fmod per point).
+            let mut phase = p.azimuth_deg - cut;
             if phase < 0.0 {
                 phase += 360.0;
+            }
+            if phase >= 360.0 {
+                phase -= 360.0;
             }
             let u = phase * per_deg;
             let col = (u as usize).min(cols - 1);

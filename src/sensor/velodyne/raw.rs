@@ -153,3 +153,98 @@ pub fn packet_info(bytes: &[u8]) -> Result<PacketInfo, RawError> {
         first_azimuth_cdeg: p.azimuth_cdeg(0),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensor::velodyne::testing::encode_packet;
+
+    fn good(mode: ReturnMode) -> [u8; PACKET_LEN] {
+        let az: [u16; BLOCKS] = std::array::from_fn(|b| (b as u16 / 2) * 40);
+        encode_packet(
+            0x28,
+            mode,
+            123_456,
+            &az,
+            &[[7; CHANNELS]; BLOCKS],
+            &[[9; CHANNELS]; BLOCKS],
+        )
+    }
+
+    #[test]
+    fn fields_read_back() {
+        let bytes = good(ReturnMode::Dual);
+        let p = RawPacket::parse(&bytes).unwrap();
+        assert_eq!(p.stamp_toh_us(), 123_456);
+        assert_eq!(p.return_mode(), ReturnMode::Dual);
+        assert_eq!(
+            (
+                p.azimuth_cdeg(11),
+                p.distance_raw(3, 31),
+                p.reflectivity(3, 31)
+            ),
+            (200, 7, 9)
+        );
+        let info = packet_info(&bytes).unwrap();
+        assert_eq!(
+            (info.model, info.first_azimuth_cdeg),
+            (Ok(Model::Vlp32c), 0)
+        );
+    }
+
+    #[test]
+    fn layout_errors_name_what_was_wrong() {
+        let base = good(ReturnMode::Dual);
+        let err = |f: &dyn Fn(&mut Vec<u8>)| {
+            let mut b = base.to_vec();
+            f(&mut b);
+            RawPacket::parse(&b).unwrap_err()
+        };
+        assert_eq!(
+            err(&|b| b.truncate(1200)),
+            RawError::Length {
+                expected: 1206,
+                found: 1200
+            }
+        );
+        assert_eq!(
+            err(&|b| b[500] = 0xAA),
+            RawError::BlockFlag {
+                block: 5,
+                found: [0xAA, 0xEE]
+            }
+        );
+        let e = err(&|b| b[702..704].copy_from_slice(&36000u16.to_le_bytes()));
+        assert_eq!(
+            e,
+            RawError::Azimuth {
+                block: 7,
+                found: 36000
+            }
+        );
+        assert_eq!(
+            err(&|b| b[1204] = 0x3A),
+            RawError::ReturnMode { found: 0x3A }
+        );
+        let e = err(&|b| b[1200..1204].copy_from_slice(&HOUR_US.to_le_bytes()));
+        assert_eq!(e, RawError::Stamp { found: HOUR_US });
+        let e = err(&|b| b[302..304].copy_from_slice(&41u16.to_le_bytes()));
+        assert!(
+            matches!(
+                e,
+                RawError::DualPair {
+                    first: 2,
+                    second: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("blocks 2 and 3"), "{e}");
+        // Single return: blocks need not pair up.
+        let mut single = base;
+        single[1204] = 0x37;
+        single[302..304].copy_from_slice(&41u16.to_le_bytes());
+        RawPacket::parse(&single).unwrap();
+    }
+}

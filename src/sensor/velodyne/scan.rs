@@ -133,10 +133,10 @@ pub struct ScanAssembler {
     blks: Vec<u8>,
 }
 
-/// (a - b) wrapped into (-18000, 18000].
+/// A difference of two azimuths in [0, 36000) wrapped into (-18000, 18000]. Branches, not
+/// `%`: this runs per point and fmod is a library call.
 #[inline]
-fn wrap_signed_cdeg(d: f32) -> f32 {
-    let mut d = d % 36000.0;
+fn wrap_signed_cdeg(mut d: f32) -> f32 {
     if d > 18000.0 {
         d -= 36000.0;
     } else if d <= -18000.0 {
