@@ -63,7 +63,7 @@ fn assemble(packets: &[(i64, Vec<u8>)], model: Model) -> (Vec<Scan>, ScanAssembl
 }
 
 /// Model, return mode, clean-stream counters, packet timing and RPM of one capture.
-fn check_capture(file: &str, model: Model, n_packets: usize, period_us: f64) {
+fn check_capture(file: &str, model: Model, n_packets: usize, period_us: f64, sequence_ns: f64) {
     let Some(path) = real(file) else { return };
     let packets = data_packets(&path);
     assert_eq!(packets.len(), n_packets);
@@ -122,6 +122,33 @@ fn check_capture(file: &str, model: Model, n_packets: usize, period_us: f64) {
         }
     }
     assert!(scans.iter().any(|s| s.rpm.is_some()));
+    // Per-channel azimuth interpolation on real data: a laser's successive firings (one firing
+    // sequence apart in time) advance in azimuth by rate × Δt, inside blocks and across them
+    // (tolerance: the encoder's 0.01° steps jitter by ~0.015°; no interpolation would be 0.1°).
+    let mut checked = 0;
+    for s in scans.iter().filter(|s| s.rpm.is_some()) {
+        let deg_per_ns = s.rpm.unwrap() as f64 * 6.0 * 1e-9;
+        let mut last: std::collections::HashMap<u8, (i64, f32)> = Default::default();
+        for p in &s.points {
+            if let Some((t, az)) = last.insert(p.laser_id, (p.stamp_ns, p.azimuth_deg)) {
+                let dt = p.stamp_ns - t;
+                if (dt as f64 - sequence_ns).abs() < 1.0 {
+                    let daz = (p.azimuth_deg - az).rem_euclid(360.0) as f64;
+                    let want = deg_per_ns * dt as f64;
+                    assert!(
+                        (daz - want).abs() < 0.025,
+                        "{file}: laser {} step {daz}° vs {want}°",
+                        p.laser_id
+                    );
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert!(
+        checked > 1000,
+        "{file}: only {checked} firing pairs checked"
+    );
     assert_eq!(
         scans.iter().map(|s| s.packets as usize).sum::<usize>(),
         n_packets
@@ -131,13 +158,25 @@ fn check_capture(file: &str, model: Model, n_packets: usize, period_us: f64) {
 #[test]
 fn vlp16_sample_decodes_cleanly() {
     // VLP-16: 12 blocks × 110.592 µs per packet.
-    check_capture("velodyne/vlp16_sample.pcap", Model::Vlp16, 84, 1327.104);
+    check_capture(
+        "velodyne/vlp16_sample.pcap",
+        Model::Vlp16,
+        84,
+        1327.104,
+        55_296.0,
+    );
 }
 
 #[test]
 fn hdl32e_sample_decodes_cleanly() {
     // HDL-32E: 12 blocks × 46.08 µs per packet (the upstream file name says vlp32).
-    check_capture("velodyne/hdl32e_sample.pcap", Model::Hdl32e, 91, 552.96);
+    check_capture(
+        "velodyne/hdl32e_sample.pcap",
+        Model::Hdl32e,
+        91,
+        552.96,
+        46_080.0,
+    );
 }
 
 #[test]
