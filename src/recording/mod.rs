@@ -7,7 +7,14 @@
 //! - [`Recording::lidar_packets`] streams every Velodyne data packet in file order as
 //!   [`LidarPacket`]s, unpacking `velodyne_msgs/msg/VelodyneScan` (or one `VelodynePacket` per
 //!   message). An `Err` item is a skipped message (counted by the caller), iteration goes on;
-//!   a fatal error (file unreadable past that point) is yielded once and ends the stream.
+//!   a fatal error (file unreadable past that point) is yielded once and ends the stream
+//!   ([`RecordingError::is_fatal`]); `stats()` on every stream counts both.
+//! - [`Recording::messages`] is the generic stream (topic, type, log time, index, CDR bytes)
+//!   for later decoders, which read CDR with [`cdr::CdrReader`];
+//!   [`Recording::position_packets`] gives the NMEA sentences of pcap position packets.
+//!
+//! Order: db3 by (timestamp, row id); MCAP and pcap in file order; split bags file by file
+//! in metadata.yaml's order.
 
 use std::borrow::Cow;
 use std::io::Read;
@@ -496,7 +503,11 @@ impl Recording {
     /// Every message, or those of one topic, in stream order.
     pub fn messages(&self, topic: Option<&str>) -> Result<Messages<'_>, RecordingError> {
         if let Some(t) = topic {
-            if !self.channels()?.iter().any(|(n, _)| n == t) {
+            // A pcap port needs no scan: a port without traffic simply yields nothing.
+            let pcap_port = matches!(self.parts[0], Part::Pcap(_))
+                && t.strip_prefix("udp/")
+                    .is_some_and(|p| p.parse::<u16>().is_ok());
+            if !pcap_port && !self.channels()?.iter().any(|(n, _)| n == t) {
                 return Err(RecordingError::NoSuchTopic {
                     path: self.path.clone(),
                     topic: t.to_string(),

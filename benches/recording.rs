@@ -1,0 +1,68 @@
+//! Recording input throughput: packets streamed per second from MCAP (zstd), db3 and pcap.
+//! Real captures from ../shared/data/real when present, plus a generated 100-scan bag.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use labeler::recording::{self, SCAN_TYPE};
+
+#[path = "../tests/recording_support/mod.rs"]
+mod common;
+
+fn real(name: &str) -> Option<PathBuf> {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .skip(1)
+        .map(|a| a.join("shared/data/real/velodyne").join(name))
+        .find(|p| p.exists())
+}
+
+fn stream(path: &Path) -> u64 {
+    let rec = recording::open(path).unwrap();
+    let mut n = 0u64;
+    for p in rec.lidar_packets(None).unwrap() {
+        n += u64::from(black_box(p.unwrap()).data[100]);
+    }
+    n
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("recording");
+    let dir = tempfile::tempdir().unwrap();
+    let msgs: Vec<(u64, Vec<u8>)> = (0..100)
+        .map(|i| {
+            (
+                i * 100_000_000,
+                common::cdr_le(&common::scan(151, i as u32, "velodyne")),
+            )
+        })
+        .collect();
+    let topics = [("/velodyne_packets", SCAN_TYPE, msgs)];
+    let mcap = dir.path().join("gen.mcap");
+    let db3 = dir.path().join("gen.db3");
+    common::write_mcap(&mcap, &topics);
+    common::write_db3(&db3, &topics);
+    let mut cases = vec![
+        ("generated_mcap_15100", mcap, 15_100),
+        ("generated_db3_15100", db3, 15_100),
+    ];
+    for (name, file, n) in [
+        ("nebula_mcap_603", "nebula_vlp16_dual.mcap", 603),
+        ("nebula_db3_603", "nebula_vlp16_dual.db3", 603),
+        ("vlp16_pcap_84", "vlp16_sample.pcap", 84),
+    ] {
+        match real(file) {
+            Some(p) => cases.push((name, p, n)),
+            None => eprintln!("skipped {name}: {file} not found under ../shared/data/real"),
+        }
+    }
+    for (name, path, packets) in cases {
+        g.throughput(Throughput::Elements(packets));
+        g.bench_function(name, |b| b.iter(|| stream(&path)));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
