@@ -530,7 +530,7 @@ impl Recording {
         }
         let channels = match (&self.parts[0], topic) {
             (Part::Pcap(p), None) => {
-                // Avoid a full scan: the data port either shows up early or not at all.
+                // Stops at the first data datagram: only a capture without one is read to the end.
                 if p.has_port(self.ports.data)? {
                     return Ok(format!("udp/{}", self.ports.data));
                 }
