@@ -667,3 +667,29 @@ fn bad_position_packets_are_skips() {
     assert!(e1.contains("frame 1") && e1.contains("206"), "{e1}");
     assert_eq!(items[2].as_ref().unwrap().nmea, "$GPRMC,1*00");
 }
+
+#[test]
+fn truncated_db3_is_an_error_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let msgs: Vec<(u64, Vec<u8>)> = (0..20)
+        .map(|i| (i, cdr_le(&scan(3, i as u32, "velodyne"))))
+        .collect();
+    let path = dir.path().join("full.db3");
+    write_db3(&path, &[("/velodyne_packets", SCAN_TYPE, msgs)]);
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.db3");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    // Either open or the stream fails; whichever does names the file and stops cleanly.
+    let err = match recording::open(&cut) {
+        Err(e) => e,
+        Ok(rec) => match rec.lidar_packets(None) {
+            Err(e) => e,
+            Ok(it) => it
+                .filter_map(Result::err)
+                .last()
+                .expect("a stream over a truncated db3 must report an error"),
+        },
+    };
+    let text = err.to_string();
+    assert!(text.contains("cut.db3"), "{text}");
+}
