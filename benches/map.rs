@@ -1,1 +1,172 @@
-fn main() {}
+//! Map benches: load (parse + project + union + R-tree) of a ~2400-lanelet Lanelet2 town,
+//! exact queries/s (one thread), raster queries/s (one thread), and one 400 × 250
+//! ground-truth grid (raster and exact paths, rayon).
+//!
+//! `cargo bench --bench map -- --warm-up-time 1 --measurement-time 3`
+
+use std::fmt::Write as _;
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use labeler::geo::Projector;
+use labeler::grid::{self, GridConfig, Pose};
+use labeler::map::raster::RasterCache;
+use labeler::map::{self, Class, ClassRules, RoadMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const N: usize = 25; // intersections per side, 100 m apart
+const SPACING_M: f64 = 100.0;
+
+/// A Manhattan town as Lanelet2 OSM: every street segment is two lanes (shared middle way),
+/// running 3.5 m into the junctions at both ends, 11 nodes per bound.
+fn town_osm() -> String {
+    let p = Projector::local(48.78, 2.03).unwrap();
+    let mut nodes = String::new();
+    let mut rest = String::new();
+    let mut next_id = 1i64;
+    let mut way = |pts: &[[f64; 2]], nodes: &mut String, rest: &mut String| -> i64 {
+        let mut refs = Vec::new();
+        for q in pts {
+            let (lat, lon) = p.inverse(q[0], q[1]).unwrap();
+            writeln!(
+                nodes,
+                "<node id=\"{next_id}\" lat=\"{lat:.11}\" lon=\"{lon:.11}\"/>"
+            )
+            .unwrap();
+            refs.push(next_id);
+            next_id += 1;
+        }
+        let id = next_id;
+        next_id += 1;
+        write!(rest, "<way id=\"{id}\">").unwrap();
+        for r in refs {
+            write!(rest, "<nd ref=\"{r}\"/>").unwrap();
+        }
+        writeln!(rest, "</way>").unwrap();
+        id
+    };
+    let mut lanelets = Vec::new();
+    for i in 0..N {
+        for j in 0..N - 1 {
+            for vertical in [false, true] {
+                let (a, b) = (j as f64 * SPACING_M - 3.5, (j + 1) as f64 * SPACING_M + 3.5);
+                let c = i as f64 * SPACING_M;
+                let line = |off: f64| -> Vec<[f64; 2]> {
+                    (0..=10)
+                        .map(|k| {
+                            let s = a + (b - a) * k as f64 / 10.0;
+                            if vertical {
+                                [c + off, s]
+                            } else {
+                                [s, c + off]
+                            }
+                        })
+                        .collect()
+                };
+                let w0 = way(&line(-3.5), &mut nodes, &mut rest);
+                let w1 = way(&line(0.0), &mut nodes, &mut rest);
+                let w2 = way(&line(3.5), &mut nodes, &mut rest);
+                lanelets.push((w1, w0));
+                lanelets.push((w2, w1));
+            }
+        }
+    }
+    for (left, right) in lanelets {
+        let id = next_id;
+        next_id += 1;
+        writeln!(
+            rest,
+            "<relation id=\"{id}\"><member type=\"way\" ref=\"{left}\" role=\"left\"/>\
+             <member type=\"way\" ref=\"{right}\" role=\"right\"/><tag k=\"type\" v=\"lanelet\"/>\
+             <tag k=\"subtype\" v=\"road\"/><tag k=\"one_way\" v=\"yes\"/></relation>"
+        )
+        .unwrap();
+    }
+    format!("<?xml version=\"1.0\"?>\n<osm version=\"0.6\">\n{nodes}{rest}</osm>\n")
+}
+
+fn load(text: &str) -> RoadMap {
+    let src = map::parse(text.as_bytes(), &ClassRules::default()).unwrap();
+    let p = Projector::new("local", src.extent()).unwrap();
+    RoadMap::build(&src.project(&p).unwrap()).unwrap()
+}
+
+fn benches(c: &mut Criterion) {
+    let text = town_osm();
+    let road = load(&text);
+    let [e0, n0, e1, n1] = road.extent_m();
+
+    let mut g = c.benchmark_group("map");
+    g.sample_size(10);
+    g.bench_function("load_2400_lanelets", |b| b.iter(|| black_box(load(&text))));
+
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let pts: Vec<[f64; 2]> = (0..100_000)
+        .map(|_| [rng.random_range(e0..e1), rng.random_range(n0..n1)])
+        .collect();
+    g.sample_size(20);
+    g.throughput(Throughput::Elements(pts.len() as u64));
+    g.bench_function("exact_query_1thread", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for p in &pts {
+                acc += road.query(*p).signed_distance_m;
+            }
+            black_box(acc)
+        })
+    });
+
+    // Raster window of 100 m × 100 m around a point on a street.
+    let centre = [e0 + 3.5 * SPACING_M, n0 + 3.5 * SPACING_M + 3.5];
+    let mut raster = RasterCache::new(0.05, 8);
+    raster.ensure(
+        &road,
+        [centre[0] - 50.0, centre[1] - 50.0],
+        [centre[0] + 50.0, centre[1] + 50.0],
+    );
+    let rpts: Vec<[f64; 2]> = (0..1_000_000)
+        .map(|_| {
+            [
+                centre[0] + rng.random_range(-50.0..50.0),
+                centre[1] + rng.random_range(-50.0..50.0),
+            ]
+        })
+        .collect();
+    g.throughput(Throughput::Elements(rpts.len() as u64));
+    g.bench_function("raster_query_1thread", |b| {
+        b.iter(|| {
+            let mut acc = 0.0f64;
+            for p in &rpts {
+                if let Some(q) = raster.query(*p) {
+                    acc += q.signed_distance_m;
+                }
+            }
+            black_box(acc)
+        })
+    });
+
+    let spec = GridConfig::default().spec();
+    let pose = Pose {
+        east_m: centre[0],
+        north_m: centre[1],
+        yaw_rad: 0.3,
+    };
+    let (lo, hi) = spec.bbox_map(&pose);
+    raster.ensure(&road, lo, hi);
+    g.throughput(Throughput::Elements((spec.rows * spec.cols) as u64));
+    g.bench_function("grid_400x250_raster", |b| {
+        b.iter(|| {
+            black_box(grid::ground_truth(&spec, &pose, |p| {
+                raster.query(p).map_or(Class::DontCare, |q| q.class)
+            }))
+        })
+    });
+    g.bench_function("grid_400x250_exact", |b| {
+        b.iter(|| black_box(grid::ground_truth(&spec, &pose, |p| road.query(p).class)))
+    });
+    g.finish();
+}
+
+criterion_group!(map_benches, benches);
+criterion_main!(map_benches);

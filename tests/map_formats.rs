@@ -272,3 +272,33 @@ fn unknown_crs_is_an_error() {
         road.road_area_m2()
     );
 }
+
+mod fuzzish {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+        /// Truncated or byte-mutated OSM: an error or a map, never a panic (the fuzz target
+        /// fuzz/fuzz_targets/osm.rs does the same at scale).
+        #[test]
+        fn mutated_osm_never_panics(cut in 0usize..4000, edits in proptest::collection::vec((0usize..4000, any::<u8>()), 0..8)) {
+            let mut bytes = town().into_bytes();
+            for (at, b) in edits {
+                let k = at % bytes.len();
+                bytes[k] = b;
+            }
+            bytes.truncate(cut.min(bytes.len()).max(bytes.len() / 2));
+            if let Ok(src) = map::parse(&bytes, &ClassRules::default()) {
+                if let Ok(p) = Projector::new("local", src.extent()) {
+                    if let Ok(f) = src.project(&p) {
+                        if let Ok(road) = RoadMap::build(&f) {
+                            let _ = road.query([1.0, 2.0]);
+                            let _ = road.query([f64::NAN, 2.0]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -163,6 +163,16 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 fn polygons_of(f: &MetricFeature) -> Result<Vec<Polygon<f64>>, MapError> {
     let polys = match &f.shape {
         MetricShape::Lanelet { left, right } => {
+            if left.len() < 2 || right.len() < 2 {
+                return Err(MapError::InvalidGeometry {
+                    id: f.id.clone(),
+                    problem: format!(
+                        "bounds have {} and {} point(s), need at least 2 each",
+                        left.len(),
+                        right.len()
+                    ),
+                });
+            }
             let (l, mut r) = (left.clone(), right.clone());
             let (l0, ln, r0, rn) = (l[0], l[l.len() - 1], r[0], r[r.len() - 1]);
             // Bounds drawn against each other (one reversed): align them first.
@@ -265,8 +275,15 @@ impl RoadMap {
 
     /// Class and signed distance to the nearest road edge of a point (east_m, north_m).
     /// Road wins over do-not-care where both overlap; points on an edge count as road.
+    /// A non-finite point is not road at NaN distance.
     #[inline]
     pub fn query(&self, p: [f64; 2]) -> Query {
+        if !(p[0].is_finite() && p[1].is_finite()) {
+            return Query {
+                class: Class::NotRoad,
+                signed_distance_m: f64::NAN,
+            };
+        }
         let sd = self.road.signed_distance(p).unwrap_or(f64::NEG_INFINITY);
         let class = if sd >= 0.0 {
             Class::Road
