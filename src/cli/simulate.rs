@@ -1,15 +1,21 @@
+use std::fs;
 use std::path::PathBuf;
 
+use anyhow::Context;
 use clap::Args;
 
-use super::Ctx;
+use super::{Ctx, UsageError};
+use crate::dataset::write_atomic;
 use crate::error::Outcome;
+use crate::sim::{self, ReturnMode};
 
+/// Simulate a town and a drive. The Lanelet2 map goes to --maps, the bag (MCAP), its DBC and
+/// the truth files (Parquet) to --out, named TOWN_sSEED.*.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Town to simulate (see --list).
-    #[arg(long)]
-    pub town: Option<String>,
+    #[arg(long, default_value = "roundabout")]
+    pub town: String,
     /// List the towns and exit.
     #[arg(long)]
     pub list: bool,
@@ -19,8 +25,162 @@ pub struct SimulateArgs {
     /// Output folder for the Lanelet2 map.
     #[arg(long, default_value = "maps")]
     pub maps: PathBuf,
+    /// Drive duration: seconds, or with a unit (20s, 1.5m).
+    #[arg(long, default_value = "20s", value_parser = parse_duration_s)]
+    pub duration: f64,
+    /// Seed of the town geometry, the scene and every noise source.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Top speed, km/h (overrides [sim] speed_kmh).
+    #[arg(long)]
+    pub speed_kmh: Option<f64>,
+    /// Rotor speed, RPM (overrides [sim] rpm).
+    #[arg(long)]
+    pub rpm: Option<f64>,
+    /// Dual return mode (overrides [sim] return_mode).
+    #[arg(long)]
+    pub dual: bool,
 }
 
-pub fn run(_args: SimulateArgs, _ctx: &Ctx) -> anyhow::Result<Outcome> {
-    anyhow::bail!("simulate: not implemented yet")
+fn parse_duration_s(s: &str) -> Result<f64, String> {
+    let s = s.trim();
+    let (num, mul) = if let Some(v) = s.strip_suffix("ms") {
+        (v, 1e-3)
+    } else if let Some(v) = s.strip_suffix('s') {
+        (v, 1.0)
+    } else if let Some(v) = s.strip_suffix("min") {
+        (v, 60.0)
+    } else if let Some(v) = s.strip_suffix('m') {
+        (v, 60.0)
+    } else if let Some(v) = s.strip_suffix('h') {
+        (v, 3600.0)
+    } else {
+        (s, 1.0)
+    };
+    let v: f64 = num.trim().parse().map_err(|_| {
+        format!("duration {s:?}: expected a number with an optional unit s, m or h")
+    })?;
+    if !(v * mul > 0.0 && v * mul <= 86_400.0) {
+        return Err(format!(
+            "duration {s:?}: expected more than 0 s and at most 24 h"
+        ));
+    }
+    Ok(v * mul)
+}
+
+pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
+    if args.list {
+        for (name, what) in sim::town::TOWNS {
+            println!("{name:12} {what}");
+        }
+        return Ok(Outcome::Ok);
+    }
+    let mut cfg = ctx.config.sim.clone();
+    if let Some(v) = args.speed_kmh {
+        cfg.speed_kmh = v;
+    }
+    if let Some(v) = args.rpm {
+        cfg.rpm = v;
+    }
+    if args.dual {
+        cfg.return_mode = ReturnMode::Dual;
+    }
+    cfg.validate()
+        .map_err(|m| UsageError(format!("simulate: {m}")))?;
+    if !sim::town::TOWNS.iter().any(|t| t.0 == args.town) {
+        let known: Vec<_> = sim::town::TOWNS.iter().map(|t| t.0).collect();
+        return Err(UsageError(format!(
+            "unknown town {:?}; known towns: {}",
+            args.town,
+            known.join(", ")
+        ))
+        .into());
+    }
+    fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    fs::create_dir_all(&args.maps).with_context(|| format!("creating {}", args.maps.display()))?;
+    let stem = format!("{}_s{}", args.town, args.seed);
+    let world = sim::build_world(&args.town, args.seed, &cfg)?;
+
+    let map_path = args.maps.join(format!("{stem}.osm"));
+    write_atomic(&map_path, |w| {
+        sim::write_map(&world, &cfg, w).map_err(std::io::Error::other)
+    })
+    .with_context(|| format!("writing {}", map_path.display()))?;
+    let dbc_path = args.out.join(format!("{stem}.dbc"));
+    write_atomic(&dbc_path, |w| {
+        std::io::Write::write_all(w, sim::output::DBC.as_bytes())
+    })
+    .with_context(|| format!("writing {}", dbc_path.display()))?;
+
+    let bag_path = args.out.join(format!("{stem}.mcap"));
+    let points_path = args.out.join(format!("{stem}.truth_points.parquet"));
+    let scans_path = args.out.join(format!("{stem}.truth_scans.parquet"));
+    let total = (args.duration * cfg.rpm / 60.0).floor().max(1.0) as u64;
+    let bar = super::progress_bar(Some(total), "simulate", ctx);
+    let mut summary = None;
+    write_atomic(&bag_path, |wb| {
+        write_atomic(&points_path, |wp| {
+            write_atomic(&scans_path, |ws| {
+                let s = sim::run_drive(
+                    &world,
+                    &cfg,
+                    args.seed,
+                    args.duration,
+                    &mut *wb,
+                    &mut *wp,
+                    &mut *ws,
+                    &mut |n| bar.set_position(n),
+                )
+                .map_err(std::io::Error::other)?;
+                summary = Some(s);
+                Ok(())
+            })
+        })
+    })
+    .with_context(|| format!("writing {}", bag_path.display()))?;
+    bar.finish_and_clear();
+    let s = summary.context("simulation produced no summary")?;
+    if ctx.json {
+        let v = serde_json::json!({
+            "town": args.town, "seed": args.seed, "map": map_path, "bag": bag_path, "dbc": dbc_path,
+            "truth_points": points_path, "truth_scans": scans_path, "summary": s,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "town        {} (seed {}, lap {:.1} s)",
+            args.town, args.seed, s.lap_s
+        );
+        println!("map         {}", map_path.display());
+        println!("bag         {}", bag_path.display());
+        println!("dbc         {}", dbc_path.display());
+        println!(
+            "truth       {} , {}",
+            points_path.display(),
+            scans_path.display()
+        );
+        println!(
+            "scans       {} ({} packets, {} points, {:.2} s)",
+            s.scans, s.packets, s.points, s.duration_s
+        );
+        println!(
+            "gnss / can  {} fixes, {} frames",
+            s.gnss_messages, s.can_frames
+        );
+    }
+    Ok(Outcome::Ok)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_duration_s;
+
+    #[test]
+    fn durations_parse_with_units() {
+        assert_eq!(parse_duration_s("60s"), Ok(60.0));
+        assert_eq!(parse_duration_s("1.5m"), Ok(90.0));
+        assert_eq!(parse_duration_s("2"), Ok(2.0));
+        assert!(parse_duration_s("0s").is_err());
+        assert!(parse_duration_s("abc").is_err());
+    }
 }
