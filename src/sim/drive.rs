@@ -360,9 +360,9 @@ impl Sweep {
         };
         let spp = self.seqs_per_packet();
         let bps = self.params.mode.blocks_per_sequence();
-        let noise = Normal::new(0.0, self.params.range_noise_m.max(0.0))
-            .unwrap_or(Normal::new(0.0, 0.0).unwrap_or_else(|_| unreachable!()));
-        let inten = Normal::new(0.0, 2.0).unwrap_or_else(|_| unreachable!());
+        // σ is checked by SimConfig::validate; a NaN σ would give no noise rather than a panic.
+        let noise = Normal::new(0.0, self.params.range_noise_m).ok();
+        let inten = Normal::new(0.0, 2.0).ok();
         let first_seq_of_scan = self.next_packet * spp;
         out.start_ns = self.start_ns + first_seq_of_scan as i64 * SEQ_NS;
         while self.scan_of_packet(self.next_packet) == scan {
@@ -408,7 +408,7 @@ impl Sweep {
                         let Some(h) = echoes[which].or(echoes[0]) else {
                             continue;
                         };
-                        let r_noisy = h.t_m + noise.sample(&mut self.rng);
+                        let r_noisy = h.t_m + noise.map_or(0.0, |n| n.sample(&mut self.rng));
                         if r_noisy < self.params.min_range_m {
                             continue;
                         }
@@ -417,7 +417,7 @@ impl Sweep {
                         };
                         let cos_inc = dot(h.normal, d).abs();
                         let refl = h.material.reflectivity() * (0.3 + 0.7 * cos_inc)
-                            + inten.sample(&mut self.rng);
+                            + inten.map_or(0.0, |n| n.sample(&mut self.rng));
                         let intensity = refl.round().clamp(1.0, 255.0) as u8;
                         let blk = s as usize * bps + b;
                         blocks[blk].channels[laser] = Channel {

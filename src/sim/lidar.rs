@@ -155,7 +155,7 @@ mod tests {
             distance_raw: 0x1234,
             reflectivity: 77,
         };
-        let p = encode_packet(&blocks, 3_599_999_999 % 3_600_000_000, ReturnMode::Dual);
+        let p = encode_packet(&blocks, 3_599_999_999, ReturnMode::Dual);
         assert_eq!(&p[300..302], &[0xFF, 0xEE]);
         assert_eq!(u16::from_le_bytes([p[302], p[303]]), 35999);
         let q = 300 + 4 + 3 * 31;

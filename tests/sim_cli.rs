@@ -1,0 +1,75 @@
+//! Process-level checks of `labeler simulate`: exit codes and the files it writes.
+
+use assert_cmd::Command;
+
+fn labeler() -> Command {
+    Command::cargo_bin("labeler").unwrap()
+}
+
+#[test]
+fn list_shows_every_town() {
+    let out = labeler().args(["simulate", "--list"]).assert().success();
+    let text = String::from_utf8(out.get_output().stdout.clone()).unwrap();
+    for name in ["two_lane", "roundabout", "crossroads", "busway"] {
+        assert!(text.contains(name), "{text}");
+    }
+}
+
+#[test]
+fn unknown_town_and_bad_values_are_usage_errors() {
+    labeler()
+        .args(["simulate", "--town", "atlantis"])
+        .assert()
+        .code(2);
+    labeler()
+        .args(["simulate", "--rpm", "5000"])
+        .assert()
+        .code(2);
+    labeler()
+        .args(["simulate", "--duration", "-3s"])
+        .assert()
+        .code(2);
+}
+
+#[test]
+fn short_drive_writes_map_bag_dbc_and_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("sim.toml");
+    std::fs::write(&cfg, "[sim]\ncell_m = 0.4\n").unwrap();
+    let (out, maps) = (dir.path().join("rec"), dir.path().join("maps"));
+    labeler()
+        .arg("--config")
+        .arg(&cfg)
+        .args([
+            "simulate",
+            "--town",
+            "busway",
+            "--duration",
+            "0.15s",
+            "--seed",
+            "3",
+            "--json",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .arg("--maps")
+        .arg(&maps)
+        .assert()
+        .success();
+    for f in [
+        "busway_s3.mcap",
+        "busway_s3.dbc",
+        "busway_s3.truth_points.parquet",
+        "busway_s3.truth_scans.parquet",
+    ] {
+        assert!(std::fs::metadata(out.join(f)).unwrap().len() > 100, "{f}");
+    }
+    let osm = std::fs::read_to_string(maps.join("busway_s3.osm")).unwrap();
+    assert!(osm.contains("v=\"bus_lane\""));
+    // No temporary files left behind.
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .starts_with('.')));
+}
