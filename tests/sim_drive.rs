@@ -119,6 +119,7 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
         .build()
         .unwrap();
     let (mut rows, mut classes) = (0, [0usize; 3]);
+    let mut inten = [(0.0, 0.0); 2];
     let mut offsets = vec![0usize];
     for m in mcap::MessageStream::new(&bag).unwrap() {
         let m = m.unwrap();
@@ -151,6 +152,17 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
         let stamp: &Int64Array = stamp.as_primitive::<Int64Type>();
         let noisy = col("range_noisy_m");
         let noisy: &Float64Array = noisy.as_primitive::<Float64Type>();
+        let material = col("material");
+        let material: &UInt8Array = material.as_primitive::<UInt8Type>();
+        let intensity = col("intensity");
+        let intensity: &UInt8Array = intensity.as_primitive::<UInt8Type>();
+        for i in 0..b.num_rows() {
+            let m = material.value(i) as usize;
+            if m < 2 {
+                inten[m].0 += intensity.value(i) as f64;
+                inten[m].1 += 1.0;
+            }
+        }
         let class = col("class");
         let class: &UInt8Array = class.as_primitive::<UInt8Type>();
         for i in 0..b.num_rows() {
@@ -177,6 +189,12 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
         "road / other ground / obstacle counts {classes:?}"
     );
     assert!(!scans.is_empty());
+    // Lane paint is brighter than asphalt.
+    let (asphalt, paint) = (inten[0].0 / inten[0].1, inten[1].0 / inten[1].1);
+    assert!(
+        inten[1].1 > 50.0 && paint > 3.0 * asphalt,
+        "paint {paint} asphalt {asphalt}"
+    );
 
     let (bag2, points2, _, _) = drive(7, 0.25);
     assert!(

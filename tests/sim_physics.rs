@@ -201,3 +201,39 @@ fn moving_sensor_distorts_a_straight_wall_as_the_closed_form() {
         -v
     );
 }
+
+#[test]
+fn dual_return_doubles_packets_and_pairs_blocks() {
+    let scene = room();
+    let motion = Linear {
+        p0: [0.0, 0.0, 0.0],
+        yaw_rad: 0.0,
+        speed_mps: 0.0,
+    };
+    let mut p = params(600.0, 0.01);
+    p.mode = ReturnMode::Dual;
+    let mut s = Sweep::new(
+        p,
+        Pose::from_rpy(0.0, 0.0, 0.0, [0.0, 0.0, H]),
+        0,
+        0.05,
+        ChaCha8Rng::seed_from_u64(1),
+    );
+    let scan = s.next_scan(&scene, &motion, &Traffic { paths: vec![] });
+    assert!(
+        (301..=302).contains(&scan.packets.len()),
+        "{} packets",
+        scan.packets.len()
+    );
+    for (pk, _) in &scan.packets {
+        assert_eq!(pk[1204], 0x39);
+        for b in (0..12).step_by(2) {
+            // Blocks (i, i+1) share one firing: same azimuth; one surface: same echo.
+            assert_eq!(
+                pk[b * 100 + 2..b * 100 + 4],
+                pk[(b + 1) * 100 + 2..(b + 1) * 100 + 4]
+            );
+        }
+    }
+    assert_eq!(returns(&scan).len(), scan.packets.len() * 384);
+}
