@@ -89,6 +89,8 @@ pub struct SimConfig {
     pub can_rate_hz: f64,
     /// Moving vehicles on the opposite lane(s). Default 3.
     pub moving_vehicles: u32,
+    /// Pedestrians standing on the sidewalks (static). Default 8.
+    pub pedestrians: u32,
     /// First stamp of every drive, s since the Unix epoch. Default 1704067200 (2024-01-01).
     pub start_unix_s: i64,
 }
@@ -119,6 +121,7 @@ impl Default for SimConfig {
             gnss_tau_s: 10.0,
             can_rate_hz: 50.0,
             moving_vehicles: 3,
+            pedestrians: 8,
             start_unix_s: 1_704_067_200,
         }
     }
@@ -280,7 +283,7 @@ pub struct World {
 pub fn build_world(name: &str, seed: u64, cfg: &SimConfig) -> Result<World, SimError> {
     let town = town::build_town(name, seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ce7e);
-    let scene = scene::build_scene(&town, cfg.cell_m, &mut rng);
+    let scene = scene::build_scene(&town, cfg.cell_m, cfg.pedestrians, &mut rng);
     let traj = Trajectory::new(
         &town.route,
         cfg.speed_kmh / 3.6,

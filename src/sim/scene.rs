@@ -587,7 +587,8 @@ impl Scene {
 }
 
 /// Rasterise a town into a height field and place its static primitives.
-pub fn build_scene(town: &Town, cell_m: f64, rng: &mut ChaCha8Rng) -> Scene {
+/// `pedestrians`: people standing on the sidewalks.
+pub fn build_scene(town: &Town, cell_m: f64, pedestrians: u32, rng: &mut ChaCha8Rng) -> Scene {
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for l in &town.lanelets {
         for p in l.left.iter().chain(&l.right) {
@@ -713,7 +714,7 @@ pub fn build_scene(town: &Town, cell_m: f64, rng: &mut ChaCha8Rng) -> Scene {
         }
     }
     g.finish();
-    let prims = place_objects(town, &g, &dist, rng);
+    let prims = place_objects(town, &g, &dist, pedestrians, rng);
     Scene::new(g, prims)
 }
 
@@ -789,7 +790,13 @@ fn chamfer(src: &[bool], nx: usize, ny: usize, cell: f64) -> Vec<f64> {
 
 /// Buildings, trees, poles, parked cars and standing pedestrians, placed by distance to the
 /// road surface.
-fn place_objects(town: &Town, g: &Ground, dist: &[f64], rng: &mut ChaCha8Rng) -> Vec<Prim> {
+fn place_objects(
+    town: &Town,
+    g: &Ground,
+    dist: &[f64],
+    pedestrians: u32,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Prim> {
     let d_at = |p: P2| g.cell_of(p[0], p[1]).map_or(-1.0, |c| dist[c]);
     let grad_yaw = |p: P2| {
         let e = 1.0;
@@ -916,7 +923,7 @@ fn place_objects(town: &Town, g: &Ground, dist: &[f64], rng: &mut ChaCha8Rng) ->
     }
     let mut n = 0;
     for _ in 0..3000 {
-        if n >= 8 {
+        if n >= pedestrians {
             break;
         }
         let p = rand_pt(rng);
