@@ -116,14 +116,50 @@ fn check_against_nebula(bag: &str) {
     );
     let ref_in_ours = matched_fraction(&theirs, &ours, 0.02);
     let ours_in_ref = matched_fraction(&ours, &theirs, 0.02);
+
+    // nebula (at the reference's commit) interpolates no azimuth in block 10 of a dual-return
+    // VLP-16 packet (its azimuth_diff is 0 there), so the second firing sequence of the last
+    // block pair sits 0.2° early in the reference. Those firings start 608.256 µs into the
+    // packet; compare the rest strictly, and show the window is where the difference is.
+    let mut tohs: Vec<u32> = labeler::recording::open(&bag)
+        .unwrap()
+        .lidar_packets(None)
+        .unwrap()
+        .map(|p| {
+            labeler::sensor::velodyne::packet_info(&p.unwrap().data)
+                .unwrap()
+                .stamp_toh_us
+        })
+        .collect();
+    tohs.sort_unstable();
+    let in_window = |stamp_ns: i64| {
+        let toh = ((stamp_ns / 1000) % 3_600_000_000) as u32;
+        let i = tohs.partition_point(|&t| t <= toh);
+        let offset_us = toh - tohs[i.saturating_sub(1)];
+        (608..664).contains(&offset_us)
+    };
+    let (window, rest): (Vec<_>, Vec<_>) = last
+        .points
+        .iter()
+        .partition(|p| in_window(p.stamp_ns));
+    let xyz = |v: &[&labeler::sensor::velodyne::Point]| -> Vec<[f32; 3]> {
+        v.iter().map(|p| [p.x_m, p.y_m, p.z_m]).collect()
+    };
+    let rest_in_ref = matched_fraction(&xyz(&rest), &theirs, 0.02);
+    let window_in_ref = matched_fraction(&xyz(&window), &theirs, 0.02);
     eprintln!(
-        "{}: {n} points vs nebula {n_ref}; {:.4} of nebula's within 2 cm of ours, {:.4} of ours within 2 cm of nebula's",
+        "{}: {n} points vs nebula {n_ref}; nebula's within 2 cm of ours {ref_in_ours:.4}; \
+         ours within 2 cm of nebula's {ours_in_ref:.4} (outside block pair 5's second \
+         sequence {rest_in_ref:.4} of {}, inside {window_in_ref:.4} of {})",
         bag.display(),
-        ref_in_ours,
-        ours_in_ref
+        rest.len(),
+        window.len()
     );
     assert!(ref_in_ours >= 0.99, "{ref_in_ours}");
-    assert!(ours_in_ref >= 0.99, "{ours_in_ref}");
+    assert!(rest_in_ref >= 0.99, "{rest_in_ref}");
+    assert!(ours_in_ref >= 0.97, "{ours_in_ref}");
+    // The window is where the two decoders disagree, not a place where ours is wrong at random.
+    assert!(window_in_ref < rest_in_ref - 0.1, "{window_in_ref} vs {rest_in_ref}");
 }
 
 #[test]
