@@ -40,10 +40,16 @@ fn input() -> (Vec<(i64, [u8; 1206])>, f64) {
 fn decode_all(packets: &[(i64, [u8; 1206])], config: &DecodeConfig, calib: &Calibration) -> usize {
     let mut asm = ScanAssembler::new(config, Model::Vlp32c, false, calib).unwrap();
     let mut points = 0;
+    // One image reused across scans, as a writer loop would.
+    let mut img: Option<RangeImage> = None;
+    let mut scratch = Vec::new();
     let mut image = |s: labeler::sensor::velodyne::Scan| {
-        let img = RangeImage::from_scan(&s, config.columns);
-        points += img.point_cell.len();
-        std::hint::black_box(img);
+        match &mut img {
+            Some(i) => i.fill(&s, config.columns, &mut scratch),
+            None => img = Some(RangeImage::from_scan(&s, config.columns)),
+        }
+        points += s.points.len();
+        std::hint::black_box(&img);
     };
     for (stamp, p) in packets {
         for s in asm.push(*stamp, p).unwrap() {

@@ -132,3 +132,12 @@ fn vlp16_dual_image_prefers_strongest_and_other_widths() {
         check(scan, cols);
     }
 }
+
+#[test]
+fn refilled_image_equals_fresh_one() {
+    let s = scans(Model::Vlp16, ReturnMode::Strongest, 40, 200, 10.0);
+    let mut img = RangeImage::from_scan(&s[1], 900);
+    let mut scratch = Vec::new();
+    img.fill(&s[0], 1800, &mut scratch);
+    assert_eq!(img, RangeImage::from_scan(&s[0], 1800));
+}

@@ -39,13 +39,35 @@ impl RangeImage {
     /// azimuth) the strongest return wins, then the earlier firing, then the earlier point.
     /// `columns` must be in 1..=36000 (checked by `DecodeConfig::validate`; clamped here).
     pub fn from_scan(scan: &Scan, columns: usize) -> RangeImage {
+        let mut img = RangeImage {
+            rows: 0,
+            cols: 0,
+            data: Vec::new(),
+            point_cell: Vec::new(),
+            cell_point: Vec::new(),
+        };
+        img.fill(scan, columns, &mut Vec::new());
+        img
+    }
+
+    /// [`RangeImage::from_scan`] into this image's buffers (and `scratch`), reusing their
+    /// memory: first touches of fresh pages dominate the cost of a new 2 MB image per scan.
+    pub fn fill(&mut self, scan: &Scan, columns: usize, scratch: &mut Vec<f32>) {
         let cols = columns.clamp(1, 36000);
         let rows = scan.row_elevation_deg.len().max(1);
         let nc = CHANNELS.len();
         let cells = rows * cols;
-        let mut cell_point = vec![NO_POINT; cells];
-        let mut cell_key = vec![f32::INFINITY; cells];
-        let mut point_cell = Vec::with_capacity(scan.points.len());
+        self.rows = rows;
+        self.cols = cols;
+        let cell_point = &mut self.cell_point;
+        cell_point.clear();
+        cell_point.resize(cells, NO_POINT);
+        let cell_key = scratch;
+        cell_key.clear();
+        cell_key.resize(cells, f32::INFINITY);
+        let point_cell = &mut self.point_cell;
+        point_cell.clear();
+        point_cell.reserve(scan.points.len());
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
         for (i, p) in scan.points.iter().enumerate() {
@@ -77,7 +99,9 @@ impl RangeImage {
                 cell_point[cell] = i as u32;
             }
         }
-        let mut data = vec![0f32; cells * nc];
+        let data = &mut self.data;
+        data.clear();
+        data.resize(cells * nc, 0.0);
         for (cell, &pi) in cell_point.iter().enumerate() {
             if pi == NO_POINT {
                 continue;
@@ -94,13 +118,6 @@ impl RangeImage {
             data[o + 6] = scan.row_elevation_deg.get(row).copied().unwrap_or(0.0);
             data[o + 7] = 1.0;
             data[o + 8] = (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3;
-        }
-        RangeImage {
-            rows,
-            cols,
-            data,
-            point_cell,
-            cell_point,
         }
     }
 
