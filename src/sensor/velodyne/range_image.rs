@@ -102,22 +102,28 @@ impl RangeImage {
         let data = &mut self.data;
         data.clear();
         data.resize(cells * nc, 0.0);
-        for (cell, &pi) in cell_point.iter().enumerate() {
-            if pi == NO_POINT {
+        // In point order: reads stay sequential (cell order would jump through the points).
+        for (i, (p, &(row, col))) in scan.points.iter().zip(point_cell.iter()).enumerate() {
+            let (row, col) = (row as usize, col as usize);
+            let cell = row * cols + col;
+            if cell_point[cell] != i as u32 {
                 continue;
             }
-            let p = &scan.points[pi as usize];
-            let row = cell / cols;
             let o = cell * nc;
-            data[o] = p.x_m;
-            data[o + 1] = p.y_m;
-            data[o + 2] = p.z_m;
-            data[o + 3] = p.intensity as f32;
-            data[o + 4] = p.range_m;
-            data[o + 5] = p.azimuth_deg;
-            data[o + 6] = scan.row_elevation_deg.get(row).copied().unwrap_or(0.0);
-            data[o + 7] = 1.0;
-            data[o + 8] = (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3;
+            let Some(px) = data.get_mut(o..o + nc) else {
+                continue;
+            };
+            px.copy_from_slice(&[
+                p.x_m,
+                p.y_m,
+                p.z_m,
+                p.intensity as f32,
+                p.range_m,
+                p.azimuth_deg,
+                scan.row_elevation_deg.get(row).copied().unwrap_or(0.0),
+                1.0,
+                (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3,
+            ]);
         }
     }
 
