@@ -3,6 +3,10 @@
 //! ground-truth grid (raster and exact paths, rayon).
 //!
 //! `cargo bench --bench map -- --warm-up-time 1 --measurement-time 3`
+//!
+//! First figures (2-core dev VM shared with three other builds, load average about 8, so
+//! pessimistic): load 486 ms, exact 0.38 M queries/s, raster 5.8 M queries/s (random points
+//! over a 20 MB window: cache-bound), grid 2.66 ms (raster) / 107 ms (exact).
 
 use std::fmt::Write as _;
 use std::hint::black_box;
