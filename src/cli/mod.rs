@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use crate::config::Config;
 use crate::error::Outcome;
 
+pub mod config;
 pub mod decode;
 pub mod grid;
 pub mod inspect;
@@ -53,6 +54,8 @@ pub enum Command {
     Grid(grid::GridArgs),
     /// Simulate a town and a drive: a Lanelet2 map, a ROS 2 bag (MCAP) and per-point truth.
     Simulate(simulate::SimulateArgs),
+    /// Print the configuration in effect (or the built-in defaults) as TOML.
+    Config(config::ConfigArgs),
 }
 
 /// What every command gets besides its own arguments.
@@ -95,6 +98,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Map(cmd) => map::run(cmd, &ctx),
         Command::Grid(args) => grid::run(args, &ctx),
         Command::Simulate(args) => simulate::run(args, &ctx),
+        Command::Config(args) => config::run(args, &ctx),
     }
 }
 
