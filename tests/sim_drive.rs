@@ -132,7 +132,7 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
     for batch in reader {
         let b = batch.unwrap();
         use arrow::array::{
-            AsArray, Float64Array, Int64Array, UInt16Array, UInt32Array, UInt8Array,
+            AsArray, Float32Array, Int64Array, UInt16Array, UInt32Array, UInt8Array,
         };
         use arrow::datatypes::*;
         let col = |n: &str| b.column_by_name(n).unwrap().clone();
@@ -151,7 +151,7 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
         let stamp = col("stamp_ns");
         let stamp: &Int64Array = stamp.as_primitive::<Int64Type>();
         let noisy = col("range_noisy_m");
-        let noisy: &Float64Array = noisy.as_primitive::<Float64Type>();
+        let noisy: &Float32Array = noisy.as_primitive::<Float32Type>();
         let material = col("material");
         let material: &UInt8Array = material.as_primitive::<UInt8Type>();
         let intensity = col("intensity");
@@ -176,7 +176,7 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
             );
             let t = pk_t + bl as i64 * 55_296 + (la / 2) as i64 * 2_304;
             assert_eq!(t, stamp.value(i));
-            assert!((raw.value(i) as f64 * 0.004 - noisy.value(i)).abs() <= 0.002 + 1e-9);
+            assert!((raw.value(i) as f64 * 0.004 - noisy.value(i) as f64).abs() <= 0.002 + 1e-4);
             let us = u32::from_le_bytes([pk[1200], pk[1201], pk[1202], pk[1203]]) as i64;
             assert_eq!(us, (pk_t % 3_600_000_000_000) / 1000);
             classes[class.value(i) as usize] += 1;

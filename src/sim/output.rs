@@ -12,8 +12,9 @@ use arrow::array::{
 use arrow::datatypes::{DataType, Field, Schema};
 use arrow::record_batch::RecordBatch;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 
 use super::drive::ScanOut;
 use super::town::{LaneKind, Town};
@@ -176,10 +177,30 @@ pub fn yaw_rate_frame(yaw_rate_rps: f64, v_mps: f64) -> [u8; 8] {
 
 fn props() -> Result<WriterProperties, SimError> {
     let level = ZstdLevel::try_new(3).map_err(|e| SimError::Parquet(e.to_string()))?;
-    Ok(WriterProperties::builder()
+    let mut b = WriterProperties::builder()
         .set_compression(Compression::ZSTD(level))
-        .set_max_row_group_row_count(Some(1 << 20))
-        .build())
+        .set_max_row_group_row_count(Some(1 << 20));
+    // Slowly varying integers delta-encode well; noisy floats compress best byte-split.
+    for c in [
+        "stamp_ns", "sequence", "scan", "packet", "start_ns", "end_ns",
+    ] {
+        b = b
+            .set_column_dictionary_enabled(ColumnPath::from(c), false)
+            .set_column_encoding(ColumnPath::from(c), Encoding::DELTA_BINARY_PACKED);
+    }
+    for c in [
+        "azimuth_deg",
+        "range_true_m",
+        "range_noisy_m",
+        "x_m",
+        "y_m",
+        "z_m",
+    ] {
+        b = b
+            .set_column_dictionary_enabled(ColumnPath::from(c), false)
+            .set_column_encoding(ColumnPath::from(c), Encoding::BYTE_STREAM_SPLIT);
+    }
+    Ok(b.build())
 }
 
 /// Per-point truth, one row per returned echo; columns documented in schemas/truth.md.
@@ -199,11 +220,11 @@ impl<W: Write + Send> PointsWriter<W> {
             f("return_kind", DataType::UInt8),
             f("sequence", DataType::UInt32),
             f("stamp_ns", DataType::Int64),
-            f("azimuth_deg", DataType::Float64),
+            f("azimuth_deg", DataType::Float32),
             f("azimuth_block_cdeg", DataType::UInt16),
             f("distance_raw", DataType::UInt16),
-            f("range_true_m", DataType::Float64),
-            f("range_noisy_m", DataType::Float64),
+            f("range_true_m", DataType::Float32),
+            f("range_noisy_m", DataType::Float32),
             f("intensity", DataType::UInt8),
             f("x_m", DataType::Float32),
             f("y_m", DataType::Float32),
@@ -232,11 +253,11 @@ impl<W: Write + Send> PointsWriter<W> {
             col!(UInt8Array, |q| q.return_kind),
             col!(UInt32Array, |q| q.sequence),
             col!(Int64Array, |q| q.stamp_ns),
-            col!(Float64Array, |q| q.azimuth_deg),
+            col!(Float32Array, |q| q.azimuth_deg as f32),
             col!(UInt16Array, |q| q.azimuth_block_cdeg),
             col!(UInt16Array, |q| q.distance_raw),
-            col!(Float64Array, |q| q.range_true_m),
-            col!(Float64Array, |q| q.range_noisy_m),
+            col!(Float32Array, |q| q.range_true_m as f32),
+            col!(Float32Array, |q| q.range_noisy_m as f32),
             col!(UInt8Array, |q| q.intensity),
             col!(Float32Array, |q| q.point_map[0] as f32),
             col!(Float32Array, |q| q.point_map[1] as f32),
