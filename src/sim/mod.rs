@@ -447,6 +447,7 @@ pub fn run_drive<WB: Write + Seek, WP: Write + Send, WS: Write + Send>(
             sum.can_frames += 2;
             k_can += 1;
         }
+        // Scan stamp = its last packet's stamp, as velodyne_driver publishes it.
         let scan_stamp = scan.packets.last().map_or(scan.start_ns, |p| p.1);
         aux.push((
             scan_stamp,
