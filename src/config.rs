@@ -96,6 +96,16 @@ mod tests {
     }
 
     #[test]
+    fn repository_labeler_toml_holds_the_defaults() {
+        let text = include_str!("../labeler.toml");
+        let c = Config::from_toml(text, "labeler.toml").unwrap();
+        assert_eq!(
+            toml::to_string(&c).unwrap(),
+            toml::to_string(&Config::default()).unwrap()
+        );
+    }
+
+    #[test]
     fn unknown_key_is_rejected() {
         let err = Config::from_toml("[decode]\nno_such_key = 1\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("no_such_key"), "{err}");

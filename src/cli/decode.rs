@@ -20,8 +20,9 @@ use crate::sensor::velodyne::{RangeImage, Scan, CHANNELS};
 /// `decode.json` (the summary and the resolved settings).
 #[derive(Debug, Args)]
 pub struct DecodeArgs {
-    /// Recording: ROS 2 bag (.mcap, .db3 or its folder), .pcap or .pcapng.
-    pub file: PathBuf,
+    /// Recording: ROS 2 bag (.mcap, .db3 or its folder), .pcap or .pcapng. Default: the built-in
+    /// sample drive recordings/roundabout_s7.mcap, simulated first (5 s) when it is absent.
+    pub file: Option<PathBuf>,
     /// Output folder (created if needed).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -70,6 +71,10 @@ struct ScanRow {
 
 pub fn run(args: DecodeArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let config = args.sensor.apply(&ctx.config.decode)?;
+    let file = match &args.file {
+        Some(f) => f.clone(),
+        None => super::simulate::builtin_sample(ctx)?,
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
     let columns = config.columns;
@@ -100,7 +105,7 @@ pub fn run(args: DecodeArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             Ok(rows)
         });
         let result = pipeline::decode_recording(
-            &args.file,
+            &file,
             args.topic.as_deref(),
             &ctx.config.recording,
             &config,

@@ -68,6 +68,16 @@ fn parse_duration_s(s: &str) -> Result<f64, String> {
     Ok(v * mul)
 }
 
+/// What one simulation wrote.
+pub struct SimFiles {
+    pub map: PathBuf,
+    pub bag: PathBuf,
+    pub dbc: PathBuf,
+    pub truth_points: PathBuf,
+    pub truth_scans: PathBuf,
+    pub summary: sim::DriveSummary,
+}
+
 pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     if args.list {
         for (name, what) in sim::town::TOWNS {
@@ -75,6 +85,78 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         }
         return Ok(Outcome::Ok);
     }
+    let files = simulate_files(&args, ctx)?;
+    let (map_path, bag_path, dbc_path, points_path, scans_path, s) = (
+        files.map,
+        files.bag,
+        files.dbc,
+        files.truth_points,
+        files.truth_scans,
+        files.summary,
+    );
+    if ctx.json {
+        let v = serde_json::json!({
+            "town": args.town, "seed": args.seed, "map": map_path, "bag": bag_path, "dbc": dbc_path,
+            "truth_points": points_path, "truth_scans": scans_path, "summary": s,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "town        {} (seed {}, lap {:.1} s)",
+            args.town, args.seed, s.lap_s
+        );
+        println!("map         {}", map_path.display());
+        println!("bag         {}", bag_path.display());
+        println!("dbc         {}", dbc_path.display());
+        println!(
+            "truth       {} , {}",
+            points_path.display(),
+            scans_path.display()
+        );
+        println!(
+            "scans       {} ({} packets, {} points, {:.2} s)",
+            s.scans, s.packets, s.points, s.duration_s
+        );
+        println!(
+            "gnss / can  {} fixes, {} frames",
+            s.gnss_messages, s.can_frames
+        );
+    }
+    Ok(Outcome::Ok)
+}
+
+/// Where the built-in sample drive lives, relative to the working directory.
+pub const SAMPLE_BAG: &str = "recordings/roundabout_s7.mcap";
+
+/// The built-in sample drive (5 s of the roundabout town, seed 7), simulated into
+/// `recordings/` and `maps/` on first use. Reproducible: the same command always writes the
+/// same bytes.
+pub fn builtin_sample(ctx: &Ctx) -> anyhow::Result<PathBuf> {
+    let bag = PathBuf::from(SAMPLE_BAG);
+    if bag.exists() {
+        return Ok(bag);
+    }
+    log::warn!(
+        "{SAMPLE_BAG} is absent: simulating it first (labeler simulate --town roundabout \
+         --seed 7 --duration 5s)"
+    );
+    let args = SimulateArgs {
+        town: "roundabout".into(),
+        list: false,
+        out: PathBuf::from("recordings"),
+        maps: PathBuf::from("maps"),
+        duration: 5.0,
+        seed: 7,
+        speed_kmh: None,
+        rpm: None,
+        dual: false,
+    };
+    let files = simulate_files(&args, ctx)?;
+    Ok(files.bag)
+}
+
+/// Simulate `args.town` and write its map, bag, DBC and truth files atomically.
+pub fn simulate_files(args: &SimulateArgs, ctx: &Ctx) -> anyhow::Result<SimFiles> {
     let mut cfg = ctx.config.sim.clone();
     if let Some(v) = args.speed_kmh {
         cfg.speed_kmh = v;
@@ -140,35 +222,14 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     .with_context(|| format!("writing {}", bag_path.display()))?;
     bar.finish_and_clear();
     let s = summary.context("simulation produced no summary")?;
-    if ctx.json {
-        let v = serde_json::json!({
-            "town": args.town, "seed": args.seed, "map": map_path, "bag": bag_path, "dbc": dbc_path,
-            "truth_points": points_path, "truth_scans": scans_path, "summary": s,
-        });
-        println!("{v}");
-    } else {
-        println!(
-            "town        {} (seed {}, lap {:.1} s)",
-            args.town, args.seed, s.lap_s
-        );
-        println!("map         {}", map_path.display());
-        println!("bag         {}", bag_path.display());
-        println!("dbc         {}", dbc_path.display());
-        println!(
-            "truth       {} , {}",
-            points_path.display(),
-            scans_path.display()
-        );
-        println!(
-            "scans       {} ({} packets, {} points, {:.2} s)",
-            s.scans, s.packets, s.points, s.duration_s
-        );
-        println!(
-            "gnss / can  {} fixes, {} frames",
-            s.gnss_messages, s.can_frames
-        );
-    }
-    Ok(Outcome::Ok)
+    Ok(SimFiles {
+        map: map_path,
+        bag: bag_path,
+        dbc: dbc_path,
+        truth_points: points_path,
+        truth_scans: scans_path,
+        summary: s,
+    })
 }
 
 #[cfg(test)]
