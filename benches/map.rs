@@ -149,6 +149,46 @@ fn benches(c: &mut Criterion) {
             black_box(acc)
         })
     });
+    let (mut sd_m, mut class) = (Vec::new(), Vec::new());
+    g.bench_function("raster_batch_random_1thread", |b| {
+        b.iter(|| black_box(raster.query_batch(&rpts, &mut sd_m, &mut class)))
+    });
+
+    // One VLP-32C-like scan in firing order: 1800 azimuth steps of 0.2°, 32 returns per
+    // firing along the ray from 3 m to 48 m (ground and obstacles at increasing range).
+    let scan: Vec<[f64; 2]> = (0..1800)
+        .flat_map(|a| {
+            let (s, c) = (a as f64 * 0.2f64).to_radians().sin_cos();
+            (0..32).map(move |ch| {
+                let r_m = 3.0 + 45.0 * (ch as f64 / 31.0).powi(2);
+                [centre[0] + r_m * c, centre[1] + r_m * s]
+            })
+        })
+        .collect();
+    g.throughput(Throughput::Elements(scan.len() as u64));
+    g.bench_function("raster_scan_order_1thread", |b| {
+        b.iter(|| {
+            let mut acc = 0.0f64;
+            for p in &scan {
+                if let Some(q) = raster.query(*p) {
+                    acc += q.signed_distance_m;
+                }
+            }
+            black_box(acc)
+        })
+    });
+    g.bench_function("raster_batch_scan_order_1thread", |b| {
+        b.iter(|| black_box(raster.query_batch(&scan, &mut sd_m, &mut class)))
+    });
+    g.bench_function("exact_scan_order_1thread", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for p in &scan {
+                acc += road.query(*p).signed_distance_m;
+            }
+            black_box(acc)
+        })
+    });
 
     let spec = GridConfig::default().spec();
     let pose = Pose {
@@ -165,6 +205,9 @@ fn benches(c: &mut Criterion) {
                 raster.query(p).map_or(Class::DontCare, |q| q.class)
             }))
         })
+    });
+    g.bench_function("grid_400x250_raster_rows", |b| {
+        b.iter(|| black_box(grid::ground_truth_raster(&spec, &pose, &raster)))
     });
     g.bench_function("grid_400x250_exact", |b| {
         b.iter(|| black_box(grid::ground_truth(&spec, &pose, |p| road.query(p).class)))

@@ -366,6 +366,62 @@ fn grid_from_raster_agrees_with_exact_away_from_edges() {
         }
     }
     assert!(differ < 100, "{differ} cells differ");
+    // The raster grid path visits the same cell centres as the closure path.
+    assert_eq!(grid::ground_truth_raster(&spec, &pose, &raster), fast);
+    // A pose whose grid leaves the window: cells outside read do-not-care on both paths.
+    let far = Pose {
+        east_m: 20.0,
+        ..pose
+    };
+    let slow = grid::ground_truth(&spec, &far, |p| {
+        raster.query(p).map_or(Class::DontCare, |q| q.class)
+    });
+    assert!(slow.contains(&255));
+    assert_eq!(grid::ground_truth_raster(&spec, &far, &raster), slow);
+}
+
+/// Batch and single-class raster lookups against [`RasterCache::query`], window edges and
+/// non-finite points included.
+#[test]
+fn raster_batch_matches_query() {
+    let map = RoadMap::build(&roundabout()).unwrap();
+    let mut raster = RasterCache::new(0.1, 5);
+    raster.ensure(&map, [-12.0, -9.0], [13.0, 11.0]);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut pts: Vec<[f64; 2]> = (0..5000)
+        .map(|_| [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)])
+        .collect();
+    pts.extend([
+        [f64::NAN, 0.0],
+        [0.0, f64::INFINITY],
+        [-1e300, 0.0],
+        [-0.0, -1e-300],
+    ]);
+    let (mut sd, mut class) = (Vec::new(), Vec::new());
+    let outside = raster.query_batch(&pts, &mut sd, &mut class);
+    assert_eq!((sd.len(), class.len()), (pts.len(), pts.len()));
+    let mut none = 0;
+    for (k, p) in pts.iter().enumerate() {
+        match raster.query(*p) {
+            Some(q) => {
+                assert_eq!(sd[k], q.signed_distance_m as f32, "{p:?}");
+                assert_eq!(class[k], q.class as u8, "{p:?}");
+                assert_eq!(raster.class_u8(*p), q.class as u8);
+            }
+            None => {
+                none += 1;
+                assert!(sd[k].is_nan() && class[k] == 255, "{p:?}");
+                assert_eq!(raster.class_u8(*p), 255);
+            }
+        }
+    }
+    assert_eq!(outside, none);
+    assert!(none > 1000 && none < pts.len() - 1000, "{none} outside");
+    assert!(raster.query([f64::NAN, 0.0]).is_none());
+    // Global lattice: -1e-300 is in cell -1 (below the origin cell), as floor says.
+    let below = raster.query([0.05, -1e-300]).unwrap().signed_distance_m;
+    let cell = map.query([0.05, -0.05]).signed_distance_m;
+    assert!((below - cell).abs() < 1e-6, "{below} vs {cell}");
 }
 
 #[test]

@@ -14,6 +14,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::map::raster::RasterCache;
 use crate::map::Class;
 
 /// `[grid]` section.
@@ -128,6 +129,16 @@ pub fn sensor_to_map(pose: &Pose, p_sensor: [f64; 2]) -> [f64; 2] {
     ]
 }
 
+/// Map position of the centre of cell (row, 0) and the map step from one column to the next.
+#[inline]
+fn row_start_and_step(spec: &GridSpec, pose: &Pose, row: usize) -> ([f64; 2], [f64; 2]) {
+    let (s, c) = pose.yaw_rad.sin_cos();
+    let [x, y0] = spec.cell_centre_sensor(row, 0);
+    let p0 = [pose.east_m + c * x - s * y0, pose.north_m + s * x + c * y0];
+    // Moving one column is −res along y: (E, N) += res·(sin, −cos).
+    (p0, [s * spec.resolution_m, -c * spec.resolution_m])
+}
+
 /// The grid (row-major, `spec.rows × spec.cols`, values of [`Class`] as u8), each cell from
 /// `classify` at its centre in map coordinates; rows in parallel.
 pub fn ground_truth<F>(spec: &GridSpec, pose: &Pose, classify: F) -> Vec<u8>
@@ -135,18 +146,27 @@ where
     F: Fn([f64; 2]) -> Class + Sync,
 {
     let mut out = vec![0u8; spec.rows * spec.cols];
-    let (s, c) = pose.yaw_rad.sin_cos();
     out.par_chunks_mut(spec.cols.max(1))
         .enumerate()
         .for_each(|(r, row)| {
-            let [x, y0] = spec.cell_centre_sensor(r, 0);
-            let (e0, n0) = (pose.east_m + c * x - s * y0, pose.north_m + s * x + c * y0);
-            // Moving one column is −res along y: (E, N) += res·(sin, −cos).
-            let (de, dn) = (s * spec.resolution_m, -c * spec.resolution_m);
+            let (p0, step) = row_start_and_step(spec, pose, r);
             for (k, cell) in row.iter_mut().enumerate() {
                 let kf = k as f64;
-                *cell = classify([e0 + kf * de, n0 + kf * dn]) as u8;
+                *cell = classify([p0[0] + kf * step[0], p0[1] + kf * step[1]]) as u8;
             }
+        });
+    out
+}
+
+/// [`ground_truth`] from a raster: the same cell centres, classes from
+/// [`RasterCache::class_line`] (do-not-care outside the raster's window), rows in parallel.
+pub fn ground_truth_raster(spec: &GridSpec, pose: &Pose, raster: &RasterCache) -> Vec<u8> {
+    let mut out = vec![0u8; spec.rows * spec.cols];
+    out.par_chunks_mut(spec.cols.max(1))
+        .enumerate()
+        .for_each(|(r, row)| {
+            let (p0, step) = row_start_and_step(spec, pose, r);
+            raster.class_line(p0, step, row);
         });
     out
 }

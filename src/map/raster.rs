@@ -16,7 +16,8 @@ struct Tile {
     class: Box<[u8]>,
 }
 
-/// Tiles of the raster over the current window.
+/// Tiles of the raster over the current window; after [`RasterCache::ensure`] every tile of
+/// the window is present, so a query is one tile lookup and two loads.
 pub struct RasterCache {
     resolution_m: f64,
     inv_res: f64,
@@ -25,7 +26,8 @@ pub struct RasterCache {
     ty0: i64,
     ntx: i64,
     nty: i64,
-    tiles: Vec<Option<Box<Tile>>>,
+    /// Row-major (ty, tx) over the window.
+    tiles: Vec<Tile>,
 }
 
 fn class_from_u8(v: u8) -> Class {
@@ -34,6 +36,18 @@ fn class_from_u8(v: u8) -> Class {
         255 => Class::DontCare,
         _ => Class::NotRoad,
     }
+}
+
+/// Largest |coordinate / resolution| handled: beyond it (and for NaN) a point is outside any
+/// window, and integer cell arithmetic cannot overflow.
+const MAX_CELL: f64 = (1u64 << 52) as f64;
+
+/// `floor(v)` as an integer without a libm call (baseline x86-64 has no SSE4.1 `roundsd`);
+/// exact for |v| ≤ [`MAX_CELL`], where callers keep it.
+#[inline(always)]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    t - ((t as f64) > v) as i64
 }
 
 impl RasterCache {
@@ -61,7 +75,13 @@ impl RasterCache {
     }
 
     fn tile_of(&self, e_m: f64) -> i64 {
-        ((e_m * self.inv_res).floor() as i64) >> self.shift
+        let v = e_m * self.inv_res;
+        let v = if v.is_nan() {
+            0.0
+        } else {
+            v.clamp(-MAX_CELL, MAX_CELL)
+        };
+        floor_i64(v) >> self.shift
     }
 
     /// Make the window cover the box `min`..`max` (E/N m): tiles already built are kept, new
@@ -70,79 +90,146 @@ impl RasterCache {
     pub fn ensure(&mut self, road: &RoadMap, min: [f64; 2], max: [f64; 2]) -> usize {
         let (tx0, ty0) = (self.tile_of(min[0]), self.tile_of(min[1]));
         let (tx1, ty1) = (self.tile_of(max[0]), self.tile_of(max[1]));
-        let (ntx, nty) = (tx1 - tx0 + 1, ty1 - ty0 + 1);
-        let mut old = std::mem::take(&mut self.tiles);
-        let mut tiles: Vec<Option<Box<Tile>>> = Vec::with_capacity((ntx * nty) as usize);
+        let (ntx, nty) = ((tx1 - tx0 + 1).max(0), (ty1 - ty0 + 1).max(0));
+        let mut old: Vec<Option<Tile>> = std::mem::take(&mut self.tiles)
+            .into_iter()
+            .map(Some)
+            .collect();
+        // Per slot of the new window: a kept tile, or None to build (tx, ty) in `missing`.
+        let mut kept: Vec<Option<Tile>> = Vec::with_capacity((ntx * nty) as usize);
         let mut missing = Vec::new();
-        for ty in ty0..=ty1 {
-            for tx in tx0..=tx1 {
+        for ty in ty0..ty0 + nty {
+            for tx in tx0..tx0 + ntx {
                 let (ox, oy) = (tx - self.tx0, ty - self.ty0);
-                let kept = if ox >= 0 && oy >= 0 && ox < self.ntx && oy < self.nty {
+                let k = if ox >= 0 && oy >= 0 && ox < self.ntx && oy < self.nty {
                     old[(oy * self.ntx + ox) as usize].take()
                 } else {
                     None
                 };
-                if kept.is_none() {
-                    missing.push((tiles.len(), tx, ty));
+                if k.is_none() {
+                    missing.push((tx, ty));
                 }
-                tiles.push(kept);
+                kept.push(k);
             }
         }
         let n = 1usize << self.shift;
         let res = self.resolution_m;
-        let built: Vec<(usize, Box<Tile>)> = missing
+        let shift = self.shift;
+        let built: Vec<Tile> = missing
             .par_iter()
-            .map(|&(slot, tx, ty)| {
+            .map(|&(tx, ty)| {
                 let mut sd_m = vec![0f32; n * n];
                 let mut class = vec![0u8; n * n];
                 sd_m.par_chunks_mut(n)
                     .zip(class.par_chunks_mut(n))
                     .enumerate()
                     .for_each(|(iy, (sd_row, class_row))| {
-                        let gy = (ty << self.shift) + iy as i64;
+                        let gy = (ty << shift) + iy as i64;
                         let y = (gy as f64 + 0.5) * res;
                         for ix in 0..n {
-                            let gx = (tx << self.shift) + ix as i64;
+                            let gx = (tx << shift) + ix as i64;
                             let q = road.query([(gx as f64 + 0.5) * res, y]);
                             sd_row[ix] = q.signed_distance_m as f32;
                             class_row[ix] = q.class as u8;
                         }
                     });
-                (
-                    slot,
-                    Box::new(Tile {
-                        sd_m: sd_m.into_boxed_slice(),
-                        class: class.into_boxed_slice(),
-                    }),
-                )
+                Tile {
+                    sd_m: sd_m.into_boxed_slice(),
+                    class: class.into_boxed_slice(),
+                }
             })
             .collect();
         let count = built.len();
-        for (slot, t) in built {
-            tiles[slot] = Some(t);
-        }
-        self.tiles = tiles;
+        // `missing` was filled in slot order, so the built tiles fill the holes in order.
+        let mut fresh = built.into_iter();
+        self.tiles = kept
+            .into_iter()
+            .filter_map(|k| k.or_else(|| fresh.next()))
+            .collect();
         (self.tx0, self.ty0, self.ntx, self.nty) = (tx0, ty0, ntx, nty);
         count
+    }
+
+    /// Tile and cell index of (east_m, north_m); None outside the window or non-finite.
+    #[inline(always)]
+    fn locate(&self, p: [f64; 2]) -> Option<(&Tile, usize)> {
+        let (u, v) = (p[0] * self.inv_res, p[1] * self.inv_res);
+        // Negated so NaN is rejected too.
+        if !(u.abs() < MAX_CELL && v.abs() < MAX_CELL) {
+            return None;
+        }
+        let (gx, gy) = (floor_i64(u), floor_i64(v));
+        // One unsigned compare per axis also rejects points left of / below the window.
+        let tx = ((gx >> self.shift) - self.tx0) as u64;
+        let ty = ((gy >> self.shift) - self.ty0) as u64;
+        if tx >= self.ntx as u64 || ty >= self.nty as u64 {
+            return None;
+        }
+        let tile = self.tiles.get((ty * self.ntx as u64 + tx) as usize)?;
+        let mask = (1i64 << self.shift) - 1;
+        let k = (((gy & mask) << self.shift) | (gx & mask)) as usize;
+        Some((tile, k))
     }
 
     /// The raster answer at (east_m, north_m); None outside the window.
     #[inline]
     pub fn query(&self, p: [f64; 2]) -> Option<Query> {
-        let gx = (p[0] * self.inv_res).floor() as i64;
-        let gy = (p[1] * self.inv_res).floor() as i64;
-        let tx = (gx >> self.shift) - self.tx0;
-        let ty = (gy >> self.shift) - self.ty0;
-        if tx < 0 || ty < 0 || tx >= self.ntx || ty >= self.nty {
-            return None;
-        }
-        let tile = self.tiles[(ty * self.ntx + tx) as usize].as_deref()?;
-        let mask = (1i64 << self.shift) - 1;
-        let k = (((gy & mask) << self.shift) | (gx & mask)) as usize;
+        let (tile, k) = self.locate(p)?;
         Some(Query {
-            class: class_from_u8(tile.class[k]),
-            signed_distance_m: tile.sd_m[k] as f64,
+            class: class_from_u8(*tile.class.get(k)?),
+            signed_distance_m: *tile.sd_m.get(k)? as f64,
         })
+    }
+
+    /// Class (as u8, see [`Class`]) at (east_m, north_m); do-not-care (255) outside the
+    /// window, where the raster knows nothing.
+    #[inline]
+    pub fn class_u8(&self, p: [f64; 2]) -> u8 {
+        match self.locate(p) {
+            Some((tile, k)) => tile.class.get(k).copied().unwrap_or(Class::DontCare as u8),
+            None => Class::DontCare as u8,
+        }
+    }
+
+    /// [`Self::query`] over a slice: `sd_m` and `class` are cleared and filled with one value
+    /// per point (NaN and do-not-care outside the window). Returns the number of points
+    /// outside the window.
+    pub fn query_batch(
+        &self,
+        points: &[[f64; 2]],
+        sd_m: &mut Vec<f32>,
+        class: &mut Vec<u8>,
+    ) -> usize {
+        sd_m.clear();
+        class.clear();
+        sd_m.reserve(points.len());
+        class.reserve(points.len());
+        let mut outside = 0;
+        for p in points {
+            let (s, c) = match self.locate(*p) {
+                Some((tile, k)) => (
+                    tile.sd_m.get(k).copied().unwrap_or(f32::NAN),
+                    tile.class.get(k).copied().unwrap_or(Class::DontCare as u8),
+                ),
+                None => {
+                    outside += 1;
+                    (f32::NAN, Class::DontCare as u8)
+                }
+            };
+            sd_m.push(s);
+            class.push(c);
+        }
+        outside
+    }
+
+    /// Classes of the points `p0 + k·step` for k in 0..out.len() (as [`Self::class_u8`]);
+    /// the points are computed as `p0 + (k as f64)·step`, the same as a caller stepping
+    /// through cell centres would.
+    pub fn class_line(&self, p0: [f64; 2], step: [f64; 2], out: &mut [u8]) {
+        for (k, cell) in out.iter_mut().enumerate() {
+            let kf = k as f64;
+            *cell = self.class_u8([p0[0] + kf * step[0], p0[1] + kf * step[1]]);
+        }
     }
 
     /// Number of tiles in the window.

@@ -30,6 +30,114 @@ struct EdgeSet {
     prev: Vec<u32>,
     next: Vec<u32>,
     tree: RTree<Seg>,
+    buckets: Buckets,
+}
+
+/// Uniform grid over the edges' bounding box (plus a margin); each cell lists every segment
+/// that can be nearest to some point of the cell. With `c` the cell centre, `h` its
+/// half-diagonal and `d(c)` the distance from `c` to the edges, the nearest segment `s*` of any
+/// point `p` in the cell has `dist(c, s*) ≤ dist(p, s*) + h ≤ d(c) + 2h`, so the list of
+/// segments within `d(c) + 2h` of `c` is exact. Points outside the grid use the R-tree.
+#[derive(Debug, Clone, Default)]
+struct Buckets {
+    origin_m: [f64; 2],
+    inv_cell_m: f64,
+    nx: usize,
+    ny: usize,
+    /// Candidates of cell `k` are `ids[offsets[k]..offsets[k + 1]]`; cells row-major (y, x).
+    offsets: Vec<u32>,
+    ids: Vec<u32>,
+}
+
+/// Cells per segment: a few candidates per cell near edges, build time a fraction of map load.
+const CELLS_PER_SEGMENT: f64 = 2.0;
+/// Upper bound on the number of cells (offsets memory 4 bytes each).
+const MAX_CELLS: f64 = 4_000_000.0;
+
+impl Buckets {
+    fn build(start: &[[f64; 2]], end: &[[f64; 2]], tree: &RTree<Seg>) -> Buckets {
+        if start.is_empty() {
+            return Buckets::default();
+        }
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for p in start.iter().chain(end) {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let span = [(hi[0] - lo[0]).max(1e-3), (hi[1] - lo[1]).max(1e-3)];
+        let cells = (CELLS_PER_SEGMENT * start.len() as f64).clamp(16.0, MAX_CELLS);
+        let mut cell_m = (span[0] * span[1] / cells).sqrt();
+        // A thin map (one straight road) must not get millions of cells along its length.
+        cell_m = cell_m.max(span[0].max(span[1]) / cells);
+        // Margin of two cells: queries just outside the edges' box stay on the fast path.
+        let origin_m = [lo[0] - 2.0 * cell_m, lo[1] - 2.0 * cell_m];
+        let nx = ((span[0] / cell_m).ceil() as usize + 4).max(1);
+        let ny = ((span[1] / cell_m).ceil() as usize + 4).max(1);
+        let half_diag_m = cell_m * std::f64::consts::FRAC_1_SQRT_2;
+        let lists: Vec<Vec<u32>> = (0..nx * ny)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|k| {
+                let c = [
+                    origin_m[0] + ((k % nx) as f64 + 0.5) * cell_m,
+                    origin_m[1] + ((k / nx) as f64 + 0.5) * cell_m,
+                ];
+                let i = tree.nearest_neighbor(&c).map_or(0, |s| s.data as usize);
+                let d_m = seg_dist2(start[i], end[i], c).sqrt();
+                // Relative and absolute slack for rounding in the distance computations.
+                let r_m = (d_m + 2.0 * half_diag_m) * (1.0 + 1e-9) + 1e-9;
+                let mut ids: Vec<u32> = tree
+                    .locate_within_distance(c, r_m * r_m)
+                    .map(|s| s.data)
+                    .collect();
+                ids.sort_unstable();
+                ids
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(lists.len() + 1);
+        let mut ids = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+        offsets.push(0u32);
+        for l in &lists {
+            ids.extend_from_slice(l);
+            offsets.push(ids.len() as u32);
+        }
+        Buckets {
+            origin_m,
+            inv_cell_m: 1.0 / cell_m,
+            nx,
+            ny,
+            offsets,
+            ids,
+        }
+    }
+
+    /// Candidate segments of the cell holding `p`; None outside the grid (or non-finite `p`).
+    #[inline]
+    fn candidates(&self, p: [f64; 2]) -> Option<&[u32]> {
+        let u = (p[0] - self.origin_m[0]) * self.inv_cell_m;
+        let v = (p[1] - self.origin_m[1]) * self.inv_cell_m;
+        // Negated comparisons so NaN falls outside.
+        if !(u >= 0.0 && v >= 0.0 && u < self.nx as f64 && v < self.ny as f64) {
+            return None;
+        }
+        let k = (v as usize) * self.nx + u as usize;
+        let (a, b) = (*self.offsets.get(k)?, *self.offsets.get(k + 1)?);
+        self.ids.get(a as usize..b as usize)
+    }
+}
+
+/// Squared distance from `p` to the segment `a`–`b`.
+#[inline]
+fn seg_dist2(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+    let ab = sub(b, a);
+    let ap = sub(p, a);
+    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let t = ((ap[0] * ab[0] + ap[1] * ab[1]) / len2).clamp(0.0, 1.0);
+    let (dx, dy) = (ap[0] - t * ab[0], ap[1] - t * ab[1]);
+    dx * dx + dy * dy
 }
 
 #[inline]
@@ -50,6 +158,7 @@ impl EdgeSet {
             prev: Vec::new(),
             next: Vec::new(),
             tree: RTree::new(),
+            buckets: Buckets::default(),
         };
         for poly in area {
             for ring in std::iter::once(poly.exterior()).chain(poly.interiors()) {
@@ -75,7 +184,32 @@ impl EdgeSet {
             .map(|i| GeomWithData::new(Line::new(s.start[i], s.end[i]), i as u32))
             .collect();
         s.tree = RTree::bulk_load(segs);
+        s.buckets = Buckets::build(&s.start, &s.end, &s.tree);
         s
+    }
+
+    /// Index of the segment nearest to `p`: bucket candidates, else the R-tree.
+    #[inline]
+    fn nearest(&self, p: [f64; 2]) -> Option<usize> {
+        match self.buckets.candidates(p) {
+            Some(ids) => {
+                let mut best = (f64::INFINITY, None);
+                for &i in ids {
+                    let i = i as usize;
+                    let d2 = seg_dist2(self.start[i], self.end[i], p);
+                    if d2 < best.0 {
+                        best = (d2, Some(i));
+                    }
+                }
+                best.1
+            }
+            None => self.nearest_tree(p),
+        }
+    }
+
+    #[inline]
+    fn nearest_tree(&self, p: [f64; 2]) -> Option<usize> {
+        self.tree.nearest_neighbor(&p).map(|s| s.data as usize)
     }
 
     fn is_empty(&self) -> bool {
@@ -85,7 +219,13 @@ impl EdgeSet {
     /// Signed distance to the rings (> 0 inside); None without rings.
     #[inline]
     fn signed_distance(&self, p: [f64; 2]) -> Option<f64> {
-        let i = self.tree.nearest_neighbor(&p)?.data as usize;
+        let i = self.nearest(p)?;
+        Some(self.signed_distance_to(i, p))
+    }
+
+    /// Signed distance of `p` to the rings, given the nearest segment `i`.
+    #[inline]
+    fn signed_distance_to(&self, i: usize, p: [f64; 2]) -> f64 {
         let (a, b) = (self.start[i], self.end[i]);
         let ab = sub(b, a);
         let ap = sub(p, a);
@@ -100,7 +240,11 @@ impl EdgeSet {
         } else {
             cross(ab, ap) >= 0.0
         };
-        Some(if inside { d } else { -d })
+        if inside {
+            d
+        } else {
+            -d
+        }
     }
 
     /// The nearest boundary point is the vertex between segments `inc` and `out`: the
@@ -339,5 +483,63 @@ impl RoadMap {
     /// (min_e, min_n, max_e, max_n) of all features, metres.
     pub fn extent_m(&self) -> [f64; 4] {
         self.extent_m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Bucket candidates find a segment exactly as near as the R-tree's nearest, inside the
+    /// grid, on cell borders and outside it (fallback).
+    #[test]
+    fn buckets_match_rtree() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut polys = Vec::new();
+        for _ in 0..30 {
+            let (x, y) = (rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0));
+            let r = rng.random_range(1.0..12.0);
+            let n = rng.random_range(3..12);
+            let ring: Vec<Coord<f64>> = (0..n)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / n as f64;
+                    let rr = r * rng.random_range(0.5..1.0);
+                    Coord {
+                        x: x + rr * a.cos(),
+                        y: y + rr * a.sin(),
+                    }
+                })
+                .collect();
+            polys.push(Polygon::new(LineString::new(ring), vec![]));
+        }
+        let edges = EdgeSet::new(&union(&polys));
+        let b = &edges.buckets;
+        assert!(b.nx * b.ny >= 16 && !b.ids.is_empty());
+        let cell_m = 1.0 / b.inv_cell_m;
+        let mut inside_grid = 0;
+        for k in 0..20_000 {
+            let mut p = [rng.random_range(-70.0..70.0), rng.random_range(-70.0..70.0)];
+            if k % 4 == 0 {
+                // On a cell corner.
+                p[0] = b.origin_m[0] + (((p[0] - b.origin_m[0]) / cell_m).round()) * cell_m;
+                p[1] = b.origin_m[1] + (((p[1] - b.origin_m[1]) / cell_m).round()) * cell_m;
+            }
+            inside_grid += b.candidates(p).is_some() as usize;
+            let i = edges.nearest(p).unwrap();
+            let j = edges.nearest_tree(p).unwrap();
+            let di = seg_dist2(edges.start[i], edges.end[i], p);
+            let dj = seg_dist2(edges.start[j], edges.end[j], p);
+            assert!((di.sqrt() - dj.sqrt()).abs() < 1e-12, "{p:?}: {di} vs {dj}");
+            let (si, sj) = (
+                edges.signed_distance_to(i, p),
+                edges.signed_distance_to(j, p),
+            );
+            if dj > 1e-18 {
+                assert_eq!(si > 0.0, sj > 0.0, "{p:?}: {si} vs {sj}");
+            }
+        }
+        assert!(inside_grid > 10_000, "{inside_grid}");
     }
 }
