@@ -202,22 +202,18 @@ impl RasterCache {
     ) -> usize {
         sd_m.clear();
         class.clear();
-        sd_m.reserve(points.len());
-        class.reserve(points.len());
+        sd_m.resize(points.len(), f32::NAN);
+        class.resize(points.len(), Class::DontCare as u8);
         let mut outside = 0;
-        for p in points {
-            let (s, c) = match self.locate(*p) {
-                Some((tile, k)) => (
-                    tile.sd_m.get(k).copied().unwrap_or(f32::NAN),
-                    tile.class.get(k).copied().unwrap_or(Class::DontCare as u8),
-                ),
-                None => {
-                    outside += 1;
-                    (f32::NAN, Class::DontCare as u8)
+        for ((p, s), c) in points.iter().zip(sd_m.iter_mut()).zip(class.iter_mut()) {
+            match self.locate(*p) {
+                Some((tile, k)) => {
+                    if let (Some(&ts), Some(&tc)) = (tile.sd_m.get(k), tile.class.get(k)) {
+                        (*s, *c) = (ts, tc);
+                    }
                 }
-            };
-            sd_m.push(s);
-            class.push(c);
+                None => outside += 1,
+            }
         }
         outside
     }

@@ -50,7 +50,7 @@ struct Buckets {
 }
 
 /// Cells per segment: a few candidates per cell near edges, build time a fraction of map load.
-const CELLS_PER_SEGMENT: f64 = 2.0;
+const CELLS_PER_SEGMENT: f64 = 1.0;
 /// Upper bound on the number of cells (offsets memory 4 bytes each).
 const MAX_CELLS: f64 = 4_000_000.0;
 
