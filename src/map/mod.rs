@@ -1,5 +1,5 @@
 //! Lane-level HD maps: Lanelet2 OSM and GeoJSON readers, classes from subtypes, road geometry in
-//! one metric CRS with exact (R-tree) and raster (O(1)) road queries.
+//! one metric CRS with exact (bucket grid + R-tree) and raster (O(1)) road queries.
 //!
 //! Flow: bytes → [`lanelet2::parse`] / [`geojson::parse`] → [`SourceMap`] (WGS84) →
 //! [`SourceMap::project`] with a [`crate::geo::Projector`] → [`RoadMap::build`] →

@@ -1,7 +1,8 @@
 //! Road geometry in the metric CRS: the road area is the union of drivable polygons (so a
 //! boundary shared by two adjacent lanelets is not a road edge, and holes such as medians and
-//! roundabout islands stay holes); an R-tree over its boundary segments answers, per point,
-//! the class and the signed distance to the nearest road edge.
+//! roundabout islands stay holes); per point, a bucket grid of candidate boundary segments (an
+//! R-tree outside the grid) gives the nearest road edge, hence the class and the signed
+//! distance.
 
 use ::geo::orient::{Direction, Orient};
 use ::geo::{Area, Coord, LineString, MultiPolygon, Polygon, Validation};
