@@ -7,6 +7,12 @@
 //! First figures (2-core dev VM shared with three other builds, load average about 8, so
 //! pessimistic): load 486 ms, exact 0.38 M queries/s, raster 5.8 M queries/s (random points
 //! over a 20 MB window: cache-bound), grid 2.66 ms (raster) / 107 ms (exact).
+//!
+//! After the bucket grid and the raster lookup rework (same VM, load average 4.6 to 4.7, i.e.
+//! each benchmark thread got well under one core): load 233 ms, exact 5.6 M queries/s
+//! (5.8 M/s in scan order), raster 34 M/s random (TLB/cache-bound 20 MB window; batch 19 M/s
+//! including its 5 MB of output writes), raster in scan order 81 M/s (batch 63 M/s), grid
+//! 0.74 ms (`ground_truth_raster`) / 1.41 ms (closure over `RasterCache::query`) / 22 ms (exact).
 
 use std::fmt::Write as _;
 use std::hint::black_box;
