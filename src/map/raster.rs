@@ -202,18 +202,27 @@ impl RasterCache {
     ) -> usize {
         sd_m.clear();
         class.clear();
-        sd_m.resize(points.len(), f32::NAN);
-        class.resize(points.len(), Class::DontCare as u8);
+        sd_m.reserve(points.len());
+        class.reserve(points.len());
+        // Fixed chunks through stack buffers: one write pass over the outputs, no pre-fill.
+        const CHUNK: usize = 64;
+        let (mut sd_buf, mut class_buf) = ([0f32; CHUNK], [0u8; CHUNK]);
         let mut outside = 0;
-        for ((p, s), c) in points.iter().zip(sd_m.iter_mut()).zip(class.iter_mut()) {
-            match self.locate(*p) {
-                Some((tile, k)) => {
-                    if let (Some(&ts), Some(&tc)) = (tile.sd_m.get(k), tile.class.get(k)) {
-                        (*s, *c) = (ts, tc);
+        for chunk in points.chunks(CHUNK) {
+            for ((p, s), c) in chunk.iter().zip(&mut sd_buf).zip(&mut class_buf) {
+                (*s, *c) = match self.locate(*p) {
+                    Some((tile, k)) => (
+                        tile.sd_m.get(k).copied().unwrap_or(f32::NAN),
+                        tile.class.get(k).copied().unwrap_or(Class::DontCare as u8),
+                    ),
+                    None => {
+                        outside += 1;
+                        (f32::NAN, Class::DontCare as u8)
                     }
-                }
-                None => outside += 1,
+                };
             }
+            sd_m.extend_from_slice(&sd_buf[..chunk.len()]);
+            class.extend_from_slice(&class_buf[..chunk.len()]);
         }
         outside
     }
