@@ -22,7 +22,10 @@ pub enum PipelineError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
     #[error("{path}: {source}")]
-    Velodyne { path: String, source: VelodyneError },
+    Velodyne {
+        path: String,
+        source: VelodyneError,
+    },
     #[error("calibration {path}: {source}")]
     CalibrationRead {
         path: PathBuf,
@@ -33,9 +36,7 @@ pub enum PipelineError {
         path: PathBuf,
         source: VelodyneError,
     },
-    #[error(
-        "{path}: topic {topic} holds no Velodyne data packet that decodes ({skipped} skipped)"
-    )]
+    #[error("{path}: topic {topic} holds no Velodyne data packet that decodes ({skipped} skipped)")]
     NoPackets {
         path: String,
         topic: String,
@@ -249,10 +250,7 @@ pub fn decode_opened(
         format: rec.format().to_string(),
         topic,
         model: model.to_string(),
-        return_mode: return_mode
-            .map(ReturnMode::as_str)
-            .unwrap_or("unknown")
-            .to_string(),
+        return_mode: return_mode.map(ReturnMode::as_str).unwrap_or("unknown").to_string(),
         calibration: calibration_name,
         cut_azimuth_deg: config.cut_azimuth_deg,
         packets: c.packets,
@@ -304,10 +302,7 @@ impl Tally {
             self.complete_packets += scan.packets as u64;
         }
         if !scan.points.is_empty() {
-            self.first_ns = Some(
-                self.first_ns
-                    .map_or(scan.start_ns, |f| f.min(scan.start_ns)),
-            );
+            self.first_ns = Some(self.first_ns.map_or(scan.start_ns, |f| f.min(scan.start_ns)));
             self.last_ns = Some(self.last_ns.map_or(scan.end_ns, |l| l.max(scan.end_ns)));
         }
     }

@@ -138,7 +138,10 @@ fn check_against_nebula(bag: &str) {
         let offset_us = toh - tohs[i.saturating_sub(1)];
         (608..664).contains(&offset_us)
     };
-    let (window, rest): (Vec<_>, Vec<_>) = last.points.iter().partition(|p| in_window(p.stamp_ns));
+    let (window, rest): (Vec<_>, Vec<_>) = last
+        .points
+        .iter()
+        .partition(|p| in_window(p.stamp_ns));
     let xyz = |v: &[&labeler::sensor::velodyne::Point]| -> Vec<[f32; 3]> {
         v.iter().map(|p| [p.x_m, p.y_m, p.z_m]).collect()
     };
@@ -156,10 +159,7 @@ fn check_against_nebula(bag: &str) {
     assert!(rest_in_ref >= 0.99, "{rest_in_ref}");
     assert!(ours_in_ref >= 0.97, "{ours_in_ref}");
     // The window is where the two decoders disagree, not a place where ours is wrong at random.
-    assert!(
-        window_in_ref < rest_in_ref - 0.1,
-        "{window_in_ref} vs {rest_in_ref}"
-    );
+    assert!(window_in_ref < rest_in_ref - 0.1, "{window_in_ref} vs {rest_in_ref}");
 }
 
 #[test]
