@@ -7,6 +7,12 @@
 //! First figures (2-core dev VM shared with three other builds, load average about 8, so
 //! pessimistic): load 486 ms, exact 0.38 M queries/s, raster 5.8 M queries/s (random points
 //! over a 20 MB window: cache-bound), grid 2.66 ms (raster) / 107 ms (exact).
+//!
+//! After the bucket grid and the raster lookup rework (same VM, load average 4.6 to 4.7, i.e.
+//! each benchmark thread got well under one core): load 233 ms, exact 5.6 M queries/s
+//! (5.8 M/s in scan order), raster 34 M/s random (TLB/cache-bound 20 MB window; batch 19 M/s
+//! including its 5 MB of output writes), raster in scan order 81 M/s (batch 63 M/s), grid
+//! 0.74 ms (`ground_truth_raster`) / 1.41 ms (closure over `RasterCache::query`) / 22 ms (exact).
 
 use std::fmt::Write as _;
 use std::hint::black_box;
@@ -149,6 +155,46 @@ fn benches(c: &mut Criterion) {
             black_box(acc)
         })
     });
+    let (mut sd_m, mut class) = (Vec::new(), Vec::new());
+    g.bench_function("raster_batch_random_1thread", |b| {
+        b.iter(|| black_box(raster.query_batch(&rpts, &mut sd_m, &mut class)))
+    });
+
+    // One VLP-32C-like scan in firing order: 1800 azimuth steps of 0.2°, 32 returns per
+    // firing along the ray from 3 m to 48 m (ground and obstacles at increasing range).
+    let scan: Vec<[f64; 2]> = (0..1800)
+        .flat_map(|a| {
+            let (s, c) = (a as f64 * 0.2f64).to_radians().sin_cos();
+            (0..32).map(move |ch| {
+                let r_m = 3.0 + 45.0 * (ch as f64 / 31.0).powi(2);
+                [centre[0] + r_m * c, centre[1] + r_m * s]
+            })
+        })
+        .collect();
+    g.throughput(Throughput::Elements(scan.len() as u64));
+    g.bench_function("raster_scan_order_1thread", |b| {
+        b.iter(|| {
+            let mut acc = 0.0f64;
+            for p in &scan {
+                if let Some(q) = raster.query(*p) {
+                    acc += q.signed_distance_m;
+                }
+            }
+            black_box(acc)
+        })
+    });
+    g.bench_function("raster_batch_scan_order_1thread", |b| {
+        b.iter(|| black_box(raster.query_batch(&scan, &mut sd_m, &mut class)))
+    });
+    g.bench_function("exact_scan_order_1thread", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for p in &scan {
+                acc += road.query(*p).signed_distance_m;
+            }
+            black_box(acc)
+        })
+    });
 
     let spec = GridConfig::default().spec();
     let pose = Pose {
@@ -165,6 +211,9 @@ fn benches(c: &mut Criterion) {
                 raster.query(p).map_or(Class::DontCare, |q| q.class)
             }))
         })
+    });
+    g.bench_function("grid_400x250_raster_rows", |b| {
+        b.iter(|| black_box(grid::ground_truth_raster(&spec, &pose, &raster)))
     });
     g.bench_function("grid_400x250_exact", |b| {
         b.iter(|| black_box(grid::ground_truth(&spec, &pose, |p| road.query(p).class)))
