@@ -11,30 +11,32 @@ const CDEG_TO_RAD: f32 = std::f32::consts::PI / 18000.0;
 /// the previous step is used instead. 10° per block would be > 15 000 RPM.
 const MAX_BLOCK_STEP_CDEG: u16 = 1000;
 
-#[derive(Debug, Clone, Copy)]
-struct Laser {
+/// Everything a channel's points need, indexed by channel: one table read per point.
+#[derive(Debug, Clone, Copy, Default)]
+struct Channel {
+    /// Firing time inside the block / block duration.
+    frac: f32,
     cos_vert: f32,
     sin_vert: f32,
     rot_cdeg: f32,
     dist_correction_m: f32,
     vert_offset_m: f32,
     horiz_offset_m: f32,
+    laser_id: u8,
+    ring: u8,
 }
 
 /// Precomputed tables for one model + calibration + range filter.
 #[derive(Debug, Clone)]
 pub(crate) struct Decoder {
     pub(crate) model: Model,
-    lasers: Vec<Laser>,
-    /// Range-image row (elevation rank, 0 = highest) of each laser id.
-    pub(crate) ring_of_laser: Vec<u8>,
+    channels: [Channel; CHANNELS],
     /// Elevation of each row, degrees, row 0 highest.
     pub(crate) row_elevation_deg: Vec<f32>,
-    laser_of_channel: [u8; CHANNELS],
-    /// Firing time of a channel inside its block / block duration.
-    frac_of_channel: [f32; CHANNELS],
     /// Firing time of (firing index, channel) after the packet stamp, ns.
     offset_ns: [[i64; CHANNELS]; BLOCKS],
+    /// Largest |corrected azimuth − block azimuth| a point can have, 0.01°.
+    pub(crate) max_point_shift_cdeg: f32,
     distance_resolution_m: f32,
     min_range_m: f32,
     max_range_m: f32,
@@ -60,6 +62,7 @@ pub fn anchor_stamp_ns(recorder_stamp_ns: i64, toh_us: u32) -> i64 {
 }
 
 impl Decoder {
+    /// `calibration` must hold the model's laser count (`Calibration::check_model`).
     pub(crate) fn new(
         model: Model,
         calibration: &Calibration,
@@ -67,18 +70,6 @@ impl Decoder {
         max_range_m: f64,
         filter: ReturnFilter,
     ) -> Decoder {
-        let lasers = calibration
-            .lasers
-            .iter()
-            .map(|l| Laser {
-                cos_vert: l.vert_correction_rad.cos() as f32,
-                sin_vert: l.vert_correction_rad.sin() as f32,
-                rot_cdeg: (l.rot_correction_rad.to_degrees() * 100.0) as f32,
-                dist_correction_m: l.dist_correction_m as f32,
-                vert_offset_m: l.vert_offset_m as f32,
-                horiz_offset_m: l.horiz_offset_m as f32,
-            })
-            .collect();
         let rows = calibration.rows();
         let mut ring_of_laser = vec![0u8; rows.len()];
         for (row, &laser) in rows.iter().enumerate() {
@@ -88,11 +79,26 @@ impl Decoder {
             .iter()
             .map(|&l| calibration.lasers[l].vert_correction_rad.to_degrees() as f32)
             .collect();
-        let mut laser_of_channel = [0u8; CHANNELS];
-        let mut frac_of_channel = [0f32; CHANNELS];
-        for ch in 0..CHANNELS {
-            laser_of_channel[ch] = model.laser_of_channel(ch) as u8;
-            frac_of_channel[ch] = (model.channel_offset_us(ch) / model.block_duration_us()) as f32;
+        let mut channels = [Channel::default(); CHANNELS];
+        let mut max_rot_cdeg = 0f32;
+        for (ch, c) in channels.iter_mut().enumerate() {
+            let laser_id = model.laser_of_channel(ch);
+            let frac = (model.channel_offset_us(ch) / model.block_duration_us()) as f32;
+            let Some(l) = calibration.lasers.get(laser_id) else {
+                continue;
+            };
+            *c = Channel {
+                frac,
+                cos_vert: l.vert_correction_rad.cos() as f32,
+                sin_vert: l.vert_correction_rad.sin() as f32,
+                rot_cdeg: (l.rot_correction_rad.to_degrees() * 100.0) as f32,
+                dist_correction_m: l.dist_correction_m as f32,
+                vert_offset_m: l.vert_offset_m as f32,
+                horiz_offset_m: l.horiz_offset_m as f32,
+                laser_id: laser_id as u8,
+                ring: ring_of_laser.get(laser_id).copied().unwrap_or(0),
+            };
+            max_rot_cdeg = max_rot_cdeg.max(c.rot_cdeg.abs());
         }
         let mut offset_ns = [[0i64; CHANNELS]; BLOCKS];
         for (firing, row) in offset_ns.iter_mut().enumerate() {
@@ -109,12 +115,11 @@ impl Decoder {
             .collect();
         Decoder {
             model,
-            lasers,
-            ring_of_laser,
+            channels,
             row_elevation_deg,
-            laser_of_channel,
-            frac_of_channel,
             offset_ns,
+            // Interpolation adds at most one (clamped) block step; 1 for rounding.
+            max_point_shift_cdeg: max_rot_cdeg + MAX_BLOCK_STEP_CDEG as f32 + 1.0,
             distance_resolution_m: calibration.distance_resolution_m as f32,
             min_range_m: min_range_m as f32,
             max_range_m: max_range_m as f32,
@@ -130,8 +135,13 @@ impl Decoder {
         for b in (0..BLOCKS).step_by(step) {
             let next = b + step;
             let s = if next < BLOCKS {
-                let d = (36000 + p.azimuth_cdeg(next) as u32 - p.azimuth_cdeg(b) as u32) % 36000;
-                d as u16
+                let (a, n) = (p.azimuth_cdeg(b), p.azimuth_cdeg(next));
+                // Both in [0, 36000): one wrap at most.
+                if n >= a {
+                    n - a
+                } else {
+                    n + (36000 - a)
+                }
             } else {
                 last
             };
@@ -143,14 +153,14 @@ impl Decoder {
         steps
     }
 
-    /// Decode one packet, appending points in firing order to `out`, and the block each point
-    /// came from to `blocks` (the assembler needs it to split at the cut).
+    /// Decode one packet, appending points in firing order to `out`, and calling `on_block`
+    /// with the block of each point appended (the assembler needs it to split at the cut).
     pub(crate) fn decode(
         &self,
         p: &RawPacket,
         packet_stamp_ns: i64,
         out: &mut Vec<Point>,
-        blocks: &mut Vec<u8>,
+        mut on_block: impl FnMut(u8),
     ) {
         let mode = p.return_mode();
         let step = if mode == ReturnMode::Dual { 2 } else { 1 };
@@ -159,16 +169,19 @@ impl Decoder {
             ReturnMode::Last => RETURN_LAST,
             _ => RETURN_STRONGEST,
         };
+        out.reserve(BLOCKS * CHANNELS);
         for b in (0..BLOCKS).step_by(step) {
             let az_cdeg = p.azimuth_cdeg(b) as f32;
             let step_cdeg = steps[b] as f32;
             let firing = b / step;
-            for ch in 0..CHANNELS {
-                let laser_id = self.laser_of_channel[ch] as usize;
-                let az = az_cdeg + step_cdeg * self.frac_of_channel[ch];
-                let stamp_ns = packet_stamp_ns.saturating_add(self.offset_ns[firing][ch]);
+            let offsets = &self.offset_ns[firing];
+            for (ch, c) in self.channels.iter().enumerate() {
+                let az = az_cdeg + step_cdeg * c.frac;
+                let stamp_ns = packet_stamp_ns.saturating_add(offsets[ch]);
                 if step == 1 {
-                    self.push_point(p, b, ch, laser_id, az, stamp_ns, single_flag, out, blocks);
+                    if self.push_point(p, b, ch, c, az, stamp_ns, single_flag, out) {
+                        on_block(b as u8);
+                    }
                 } else {
                     let last = p.distance_raw(b, ch);
                     let strongest = p.distance_raw(b + 1, ch);
@@ -183,10 +196,10 @@ impl Decoder {
                         ((b, RETURN_LAST), Some((b + 1, RETURN_STRONGEST)))
                     };
                     for (block, flags) in std::iter::once(first).chain(second) {
-                        if self.keep(flags) {
-                            self.push_point(
-                                p, block, ch, laser_id, az, stamp_ns, flags, out, blocks,
-                            );
+                        if self.keep(flags)
+                            && self.push_point(p, block, ch, c, az, stamp_ns, flags, out)
+                        {
+                            on_block(block as u8);
                         }
                     }
                 }
@@ -203,32 +216,29 @@ impl Decoder {
         }
     }
 
+    /// Appends the point when it has a return inside the range limits; true when it did.
     #[allow(clippy::too_many_arguments)]
-    #[inline]
+    #[inline(always)]
     fn push_point(
         &self,
         p: &RawPacket,
         block: usize,
         ch: usize,
-        laser_id: usize,
+        c: &Channel,
         firing_az_cdeg: f32,
         stamp_ns: i64,
         flags: u8,
         out: &mut Vec<Point>,
-        blocks: &mut Vec<u8>,
-    ) {
+    ) -> bool {
         let raw = p.distance_raw(block, ch);
         if raw == 0 {
-            return;
+            return false;
         }
-        let Some(l) = self.lasers.get(laser_id) else {
-            return;
-        };
-        let d = raw as f32 * self.distance_resolution_m + l.dist_correction_m;
+        let d = raw as f32 * self.distance_resolution_m + c.dist_correction_m;
         if !(d > self.min_range_m && d < self.max_range_m) {
-            return;
+            return false;
         }
-        let mut az = firing_az_cdeg - l.rot_cdeg;
+        let mut az = firing_az_cdeg - c.rot_cdeg;
         if az < 0.0 {
             az += 36000.0;
         }
@@ -237,24 +247,24 @@ impl Decoder {
         }
         let i = (az as usize).min(35999);
         let f = (az - i as f32) * CDEG_TO_RAD;
-        let (c0, s0) = self.trig[i];
+        let (c0, s0) = self.trig.get(i).copied().unwrap_or((1.0, 0.0));
         // First-order step from the table entry: error below 1e-8.
-        let c = c0 - f * s0;
-        let s = s0 + f * c0;
-        let xy = d * l.cos_vert - l.vert_offset_m * l.sin_vert;
+        let cos = c0 - f * s0;
+        let sin = s0 + f * c0;
+        let xy = d * c.cos_vert - c.vert_offset_m * c.sin_vert;
         out.push(Point {
-            x_m: xy * c + l.horiz_offset_m * s,
-            y_m: -xy * s + l.horiz_offset_m * c,
-            z_m: d * l.sin_vert + l.vert_offset_m * l.cos_vert,
+            x_m: xy * cos + c.horiz_offset_m * sin,
+            y_m: -xy * sin + c.horiz_offset_m * cos,
+            z_m: d * c.sin_vert + c.vert_offset_m * c.cos_vert,
             range_m: d,
             azimuth_deg: az / 100.0,
             stamp_ns,
             intensity: p.reflectivity(block, ch),
-            laser_id: laser_id as u8,
-            ring: self.ring_of_laser[laser_id],
+            laser_id: c.laser_id,
+            ring: c.ring,
             returns: flags,
         });
-        blocks.push(block as u8);
+        true
     }
 }
 

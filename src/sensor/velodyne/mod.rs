@@ -24,7 +24,9 @@ use serde::{Deserialize, Serialize};
 pub use calib::{Calibration, LaserCalibration};
 pub use range_image::{RangeImage, CHANNELS, NO_POINT};
 pub use raw::{packet_info, PacketInfo, RawError, RawPacket};
-pub use scan::{Counters, Point, Scan, ScanAssembler, RETURN_LAST, RETURN_STRONGEST};
+pub use scan::{
+    ClockSource, Counters, Point, Scan, ScanAssembler, RETURN_LAST, RETURN_STRONGEST,
+};
 
 /// Errors of the Velodyne stage above the raw layout. The caller adds file and message index.
 #[derive(Debug, thiserror::Error)]
@@ -226,6 +228,11 @@ pub struct DecodeConfig {
     pub sensor: Option<String>,
     /// ROS `velodyne_pointcloud` calibration YAML. Default: none (built-in table of the model).
     pub calibration: Option<PathBuf>,
+    /// Largest accepted difference between a packet's sensor time (recorder hour + the
+    /// packet's µs past the hour) and its recorder stamp, seconds. Beyond it the sensor clock
+    /// is taken as unsynchronised and only used for relative timing, shifted onto the
+    /// recorder clock by one offset. Default 1.0 (recorder latency is milliseconds).
+    pub clock_tolerance_s: f64,
 }
 
 impl Default for DecodeConfig {
@@ -238,6 +245,7 @@ impl Default for DecodeConfig {
             returns: ReturnFilter::All,
             sensor: None,
             calibration: None,
+            clock_tolerance_s: 1.0,
         }
     }
 }
@@ -257,6 +265,16 @@ impl DecodeConfig {
             return Err(format!(
                 "max_range_m = {}, expected a finite value > min_range_m = {}",
                 self.max_range_m, self.min_range_m
+            ));
+        }
+        // Below an hour/2: the sensor's µs-past-the-hour only fixes the time modulo one hour.
+        if !(self.clock_tolerance_s.is_finite()
+            && self.clock_tolerance_s > 0.0
+            && self.clock_tolerance_s < 1800.0)
+        {
+            return Err(format!(
+                "clock_tolerance_s = {}, expected a value in (0, 1800)",
+                self.clock_tolerance_s
             ));
         }
         if !(1..=36000).contains(&self.columns) {
@@ -333,6 +351,13 @@ mod tests {
                     ..Default::default()
                 },
                 "max_range_m = 0.1",
+            ),
+            (
+                DecodeConfig {
+                    clock_tolerance_s: 0.0,
+                    ..Default::default()
+                },
+                "clock_tolerance_s = 0",
             ),
             (
                 DecodeConfig {

@@ -68,8 +68,15 @@ impl RangeImage {
         let point_cell = &mut self.point_cell;
         point_cell.clear();
         point_cell.reserve(scan.points.len());
+        let data = &mut self.data;
+        data.clear();
+        data.resize(cells * nc, 0.0);
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
+        let elevation_deg: Vec<f32> = (0..rows)
+            .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
+            .collect();
+        // One pass: a winner writes its cell at once; a later winner overwrites it.
         for (i, p) in scan.points.iter().enumerate() {
             // Azimuth and cut are both in [0, 360): one branch wraps (no fmod per point).
             let mut phase = p.azimuth_deg - cut;
@@ -94,21 +101,11 @@ impl RangeImage {
                     && p.returns & RETURN_STRONGEST != 0
                     && scan.points[current as usize].returns & RETURN_STRONGEST == 0
                     && scan.points[current as usize].stamp_ns == p.stamp_ns);
-            if wins {
-                cell_key[cell] = key;
-                cell_point[cell] = i as u32;
-            }
-        }
-        let data = &mut self.data;
-        data.clear();
-        data.resize(cells * nc, 0.0);
-        // In point order: reads stay sequential (cell order would jump through the points).
-        for (i, (p, &(row, col))) in scan.points.iter().zip(point_cell.iter()).enumerate() {
-            let (row, col) = (row as usize, col as usize);
-            let cell = row * cols + col;
-            if cell_point[cell] != i as u32 {
+            if !wins {
                 continue;
             }
+            cell_key[cell] = key;
+            cell_point[cell] = i as u32;
             let o = cell * nc;
             let Some(px) = data.get_mut(o..o + nc) else {
                 continue;
@@ -120,7 +117,7 @@ impl RangeImage {
                 p.intensity as f32,
                 p.range_m,
                 p.azimuth_deg,
-                scan.row_elevation_deg.get(row).copied().unwrap_or(0.0),
+                elevation_deg[row],
                 1.0,
                 (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3,
             ]);

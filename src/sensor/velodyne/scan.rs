@@ -58,8 +58,39 @@ pub struct Scan {
     pub cut_azimuth_deg: f64,
     /// Elevation of each range-image row, degrees, row 0 highest.
     pub row_elevation_deg: Vec<f32>,
+    /// Clock the stamps of the scan's first packet were put on.
+    pub clock: ClockSource,
     /// Points in firing order.
     pub points: Vec<Point>,
+}
+
+/// Which clock point stamps are on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ClockSource {
+    /// The sensor clock (GPS/PTP synchronised): recorder hour + the packet's µs past the hour
+    /// lies within `clock_tolerance_s` of the recorder stamp.
+    #[default]
+    Sensor,
+    /// Unsynchronised sensor clock: sensor time (only relative timing trusted) + `offset_ns`,
+    /// one offset (recorder stamp − sensor time of the first packet) per stretch of stream.
+    RecorderAligned { offset_ns: i64 },
+}
+
+impl ClockSource {
+    /// Offset added to sensor time, ns (0 for the synchronised sensor clock).
+    pub fn offset_ns(self) -> i64 {
+        match self {
+            ClockSource::Sensor => 0,
+            ClockSource::RecorderAligned { offset_ns } => offset_ns,
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ClockSource::Sensor => "sensor (synchronised)",
+            ClockSource::RecorderAligned { .. } => "recorder-aligned",
+        }
+    }
 }
 
 /// Running totals since the assembler was built.
@@ -81,10 +112,14 @@ pub struct Counters {
     pub late_points: u64,
     /// Scans emitted.
     pub scans: u64,
+    /// Times the clock was re-chosen after the first packet (sensor stamps left the
+    /// tolerance around the recorder's: a jump, a lost or regained synchronisation).
+    pub clock_changes: u64,
 }
 
 struct Builder {
     rotation: i64,
+    clock: ClockSource,
     started_by_crossing: bool,
     return_mode: ReturnMode,
     points: Vec<Point>,
@@ -131,6 +166,11 @@ pub struct ScanAssembler {
     period_ns: Option<i64>,
     pts: Vec<Point>,
     blks: Vec<u8>,
+    clock_tolerance_ns: i64,
+    /// None until the first accepted packet.
+    clock: Option<ClockSource>,
+    /// Capacity for a new scan's points: the size of the last one emitted, and some.
+    points_hint: usize,
 }
 
 /// A difference of two azimuths in [0, 36000) wrapped into (-18000, 18000]. Branches, not
@@ -190,6 +230,9 @@ impl ScanAssembler {
             period_ns: None,
             pts: Vec::with_capacity(BLOCKS * 32),
             blks: Vec::with_capacity(BLOCKS * 32),
+            clock_tolerance_ns: (config.clock_tolerance_s * 1e9) as i64,
+            clock: None,
+            points_hint: 0,
         })
     }
 
@@ -199,6 +242,39 @@ impl ScanAssembler {
 
     pub fn counters(&self) -> Counters {
         self.counters
+    }
+
+    /// The clock of the latest accepted packet; None before the first.
+    pub fn clock(&self) -> Option<ClockSource> {
+        self.clock
+    }
+
+    /// Packet stamp on the chosen clock. The current clock is kept while it stays within the
+    /// tolerance of the recorder stamp (so relative times stay exact); otherwise it is chosen
+    /// again from this packet: the sensor clock when that is within tolerance, else a new
+    /// offset onto the recorder clock.
+    fn packet_stamp_ns(&mut self, recorder_stamp_ns: i64, toh_us: u32) -> i64 {
+        let tol = self.clock_tolerance_ns.unsigned_abs();
+        if let Some(clock) = self.clock {
+            let offset = clock.offset_ns();
+            // The hour comes from the recorder stamp moved onto the sensor clock.
+            let t = anchor_stamp_ns(recorder_stamp_ns.saturating_sub(offset), toh_us)
+                .saturating_add(offset);
+            if t.abs_diff(recorder_stamp_ns) <= tol {
+                return t;
+            }
+            self.counters.clock_changes += 1;
+        }
+        let sensor = anchor_stamp_ns(recorder_stamp_ns, toh_us);
+        if sensor.abs_diff(recorder_stamp_ns) <= tol {
+            self.clock = Some(ClockSource::Sensor);
+            sensor
+        } else {
+            self.clock = Some(ClockSource::RecorderAligned {
+                offset_ns: recorder_stamp_ns.saturating_sub(sensor),
+            });
+            recorder_stamp_ns
+        }
     }
 
     /// Elevation of each range-image row, degrees, row 0 highest.
@@ -235,11 +311,12 @@ impl ScanAssembler {
         }
         let toh = p.stamp_toh_us();
         let first_az = p.azimuth_cdeg(0);
+        let mode = p.return_mode();
         let mut emitted = Vec::new();
 
         let mut dropped_here = 0u64;
-        let mut sweep: Option<(f64, i64)> = None;
-        let base_ns = anchor_stamp_ns(recorder_stamp_ns, toh);
+        // Azimuth swept since the previous packet and its stamp, for the rate estimate.
+        let mut sweep_from: Option<(f64, i64)> = None;
         if let Some(prev) = self.prev {
             if self.recent[..self.recent_len].contains(&(toh, first_az)) {
                 self.counters.duplicates += 1;
@@ -253,11 +330,7 @@ impl ScanAssembler {
                 self.counters.out_of_order += 1;
                 return Ok(emitted);
             }
-            let firings = if p.return_mode() == ReturnMode::Dual {
-                6
-            } else {
-                12
-            };
+            let firings = if mode == ReturnMode::Dual { 6 } else { 12 };
             let period_us = model.block_duration_us() * firings as f64;
             let dt = dt_us as f64;
             if dt > 1.5 * period_us {
@@ -274,20 +347,19 @@ impl ScanAssembler {
                 }
             } else {
                 let daz = (36000 + first_az as i64 - prev.first_az_cdeg as i64) % 36000;
-                sweep = Some((daz as f64, base_ns - prev.base_ns));
+                sweep_from = Some((daz as f64, prev.base_ns));
             }
         }
+        let base_ns = self.packet_stamp_ns(recorder_stamp_ns, toh);
+        let clock = self.clock.unwrap_or_default();
+        let sweep = sweep_from.map(|(daz, prev_ns)| (daz, base_ns.saturating_sub(prev_ns)));
         self.recent[self.recent_pos] = (toh, first_az);
         self.recent_pos = (self.recent_pos + 1) % self.recent.len();
         self.recent_len = (self.recent_len + 1).min(self.recent.len());
         self.counters.packets += 1;
 
         // Rotation number and phase past the cut of each firing block.
-        let step = if p.return_mode() == ReturnMode::Dual {
-            2
-        } else {
-            1
-        };
+        let step = if mode == ReturnMode::Dual { 2 } else { 1 };
         let mut rot = [0i64; BLOCKS];
         let mut phase = [0f32; BLOCKS];
         let (mut r, mut last_phase) = match self.prev {
@@ -298,28 +370,24 @@ impl ScanAssembler {
                 (r, -1.0)
             }
         };
+        // No point of a block whose phase is this far from the cut can cross it.
+        let margin = self.decoder.max_point_shift_cdeg;
+        let mut near_cut = false;
         for b in (0..BLOCKS).step_by(step) {
             let ph = wrap_cdeg(p.azimuth_cdeg(b) as f32 - self.cut_cdeg);
             if last_phase >= 0.0 && ph < last_phase - 18000.0 {
                 r += 1;
             }
+            near_cut |= ph < margin || ph > 36000.0 - margin;
             last_phase = ph;
             for k in 0..step {
                 rot[b + k] = r;
                 phase[b + k] = ph;
             }
         }
-
-        self.pts.clear();
-        self.blks.clear();
-        let (mut pts, mut blks) = (
-            std::mem::take(&mut self.pts),
-            std::mem::take(&mut self.blks),
-        );
-        self.decoder.decode(&p, base_ns, &mut pts, &mut blks);
-        let mode = p.return_mode();
+        let rot0 = rot[0];
         {
-            let b0 = self.builder(rot[0], mode);
+            let b0 = self.builder(rot0, mode, clock);
             b0.packets += 1;
             b0.dropped += dropped_here;
             b0.touch(base_ns);
@@ -328,27 +396,54 @@ impl ScanAssembler {
                 b0.sweep_ns += dns;
             }
         }
-        for (pt, &b) in pts.iter().zip(blks.iter()) {
-            let b = b as usize;
-            let delta = wrap_signed_cdeg(pt.azimuth_deg * 100.0 - p.azimuth_cdeg(b) as f32);
-            let unwrapped = phase[b] + delta;
-            let r = if unwrapped >= 36000.0 {
-                rot[b] + 1
-            } else if unwrapped < 0.0 {
-                rot[b] - 1
-            } else {
-                rot[b]
-            };
-            if r <= self.emitted_through {
-                self.counters.late_points += 1;
-                continue;
+
+        if !near_cut && r == rot0 && rot0 > self.emitted_through {
+            // The whole packet is one rotation: decode straight into its scan.
+            let decoder = &self.decoder;
+            let pos = self
+                .open
+                .binary_search_by_key(&rot0, |b| b.rotation)
+                .unwrap_or_else(|i| i);
+            if let Some(bl) = self.open.get_mut(pos) {
+                let n0 = bl.points.len();
+                decoder.decode(&p, base_ns, &mut bl.points, |_| {});
+                // Stamps grow in firing order: the first and last point bound them.
+                if let (Some(first), Some(last)) = (bl.points.get(n0), bl.points.last()) {
+                    let (t0, t1) = (first.stamp_ns, last.stamp_ns);
+                    bl.touch(t0);
+                    bl.touch(t1);
+                }
             }
-            let bl = self.builder(r, mode);
-            bl.touch(pt.stamp_ns);
-            bl.points.push(*pt);
+        } else {
+            self.pts.clear();
+            self.blks.clear();
+            let (mut pts, mut blks) = (
+                std::mem::take(&mut self.pts),
+                std::mem::take(&mut self.blks),
+            );
+            self.decoder.decode(&p, base_ns, &mut pts, |b| blks.push(b));
+            for (pt, &b) in pts.iter().zip(blks.iter()) {
+                let b = b as usize;
+                let delta = wrap_signed_cdeg(pt.azimuth_deg * 100.0 - p.azimuth_cdeg(b) as f32);
+                let unwrapped = phase[b] + delta;
+                let r = if unwrapped >= 36000.0 {
+                    rot[b] + 1
+                } else if unwrapped < 0.0 {
+                    rot[b] - 1
+                } else {
+                    rot[b]
+                };
+                if r <= self.emitted_through {
+                    self.counters.late_points += 1;
+                    continue;
+                }
+                let bl = self.builder(r, mode, clock);
+                bl.touch(pt.stamp_ns);
+                bl.points.push(*pt);
+            }
+            self.pts = pts;
+            self.blks = blks;
         }
-        self.pts = pts;
-        self.blks = blks;
 
         // Emit rotations that can get no more points: corrections are far below 90°.
         let (r_cur, ph_cur) = (r, last_phase);
@@ -383,7 +478,7 @@ impl ScanAssembler {
             .collect()
     }
 
-    fn builder(&mut self, rotation: i64, mode: ReturnMode) -> &mut Builder {
+    fn builder(&mut self, rotation: i64, mode: ReturnMode, clock: ClockSource) -> &mut Builder {
         let pos = match self.open.binary_search_by_key(&rotation, |b| b.rotation) {
             Ok(i) => i,
             Err(i) => {
@@ -391,9 +486,10 @@ impl ScanAssembler {
                     i,
                     Builder {
                         rotation,
+                        clock,
                         started_by_crossing: rotation > self.segment_first,
                         return_mode: mode,
-                        points: Vec::new(),
+                        points: Vec::with_capacity(self.points_hint),
                         start_ns: i64::MAX,
                         end_ns: i64::MIN,
                         packets: 0,
@@ -422,6 +518,7 @@ impl ScanAssembler {
         } else {
             (0, 0)
         };
+        self.points_hint = b.points.len() + b.points.len() / 8;
         let index = self.next_index;
         self.next_index += 1;
         self.counters.scans += 1;
@@ -437,6 +534,7 @@ impl ScanAssembler {
             rpm,
             cut_azimuth_deg: self.cut_deg,
             row_elevation_deg: self.decoder.row_elevation_deg.clone(),
+            clock: b.clock,
             points: b.points,
         }
     }
