@@ -22,10 +22,7 @@ pub enum PipelineError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
     #[error("{path}: {source}")]
-    Velodyne {
-        path: String,
-        source: VelodyneError,
-    },
+    Velodyne { path: String, source: VelodyneError },
     #[error("calibration {path}: {source}")]
     CalibrationRead {
         path: PathBuf,
@@ -36,7 +33,9 @@ pub enum PipelineError {
         path: PathBuf,
         source: VelodyneError,
     },
-    #[error("{path}: topic {topic} holds no Velodyne data packet that decodes ({skipped} skipped)")]
+    #[error(
+        "{path}: topic {topic} holds no Velodyne data packet that decodes ({skipped} skipped)"
+    )]
     NoPackets {
         path: String,
         topic: String,
@@ -85,6 +84,12 @@ pub struct DecodeSummary {
     pub packets_per_rotation: Option<f64>,
     pub first_stamp_ns: Option<i64>,
     pub last_stamp_ns: Option<i64>,
+    /// Clock of the last packet: "sensor (synchronised)" or "recorder-aligned".
+    pub clock: String,
+    /// Offset added to sensor time to put it on the recorder clock, ns (0 when synchronised).
+    pub clock_offset_ns: i64,
+    /// Times the clock was re-chosen after the first packet (jumps, sync lost or regained).
+    pub clock_changes: u64,
     /// The first skipped records with their reasons (at most 20).
     pub skips: Vec<Skip>,
 }
@@ -244,13 +249,17 @@ pub fn decode_opened(
         on_scan(scan).map_err(PipelineError::Sink)?;
     }
     let c: Counters = asm.counters();
+    let clock = asm.clock().unwrap_or_default();
     let model = model.map(Model::as_str).unwrap_or("unknown");
     Ok(DecodeSummary {
         file,
         format: rec.format().to_string(),
         topic,
         model: model.to_string(),
-        return_mode: return_mode.map(ReturnMode::as_str).unwrap_or("unknown").to_string(),
+        return_mode: return_mode
+            .map(ReturnMode::as_str)
+            .unwrap_or("unknown")
+            .to_string(),
         calibration: calibration_name,
         cut_azimuth_deg: config.cut_azimuth_deg,
         packets: c.packets,
@@ -271,6 +280,9 @@ pub fn decode_opened(
             .then(|| tally.complete_packets as f64 / tally.complete as f64),
         first_stamp_ns: tally.first_ns,
         last_stamp_ns: tally.last_ns,
+        clock: clock.as_str().to_string(),
+        clock_offset_ns: clock.offset_ns(),
+        clock_changes: c.clock_changes,
         skips,
     })
 }
@@ -302,7 +314,10 @@ impl Tally {
             self.complete_packets += scan.packets as u64;
         }
         if !scan.points.is_empty() {
-            self.first_ns = Some(self.first_ns.map_or(scan.start_ns, |f| f.min(scan.start_ns)));
+            self.first_ns = Some(
+                self.first_ns
+                    .map_or(scan.start_ns, |f| f.min(scan.start_ns)),
+            );
             self.last_ns = Some(self.last_ns.map_or(scan.end_ns, |l| l.max(scan.end_ns)));
         }
     }

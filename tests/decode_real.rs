@@ -132,16 +132,15 @@ fn check_against_nebula(bag: &str) {
         })
         .collect();
     tohs.sort_unstable();
+    // Back onto the sensor clock (the bag's sensor is not synchronised: stamps are shifted).
+    let offset_ns = last.clock.offset_ns();
     let in_window = |stamp_ns: i64| {
-        let toh = ((stamp_ns / 1000) % 3_600_000_000) as u32;
+        let toh = (((stamp_ns - offset_ns) / 1000) % 3_600_000_000) as u32;
         let i = tohs.partition_point(|&t| t <= toh);
         let offset_us = toh - tohs[i.saturating_sub(1)];
         (608..664).contains(&offset_us)
     };
-    let (window, rest): (Vec<_>, Vec<_>) = last
-        .points
-        .iter()
-        .partition(|p| in_window(p.stamp_ns));
+    let (window, rest): (Vec<_>, Vec<_>) = last.points.iter().partition(|p| in_window(p.stamp_ns));
     let xyz = |v: &[&labeler::sensor::velodyne::Point]| -> Vec<[f32; 3]> {
         v.iter().map(|p| [p.x_m, p.y_m, p.z_m]).collect()
     };
@@ -159,7 +158,10 @@ fn check_against_nebula(bag: &str) {
     assert!(rest_in_ref >= 0.99, "{rest_in_ref}");
     assert!(ours_in_ref >= 0.97, "{ours_in_ref}");
     // The window is where the two decoders disagree, not a place where ours is wrong at random.
-    assert!(window_in_ref < rest_in_ref - 0.1, "{window_in_ref} vs {rest_in_ref}");
+    assert!(
+        window_in_ref < rest_in_ref - 0.1,
+        "{window_in_ref} vs {rest_in_ref}"
+    );
 }
 
 #[test]

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use labeler::sensor::velodyne::{
-    Calibration, DecodeConfig, Model, ReturnMode, Scan, ScanAssembler, RETURN_LAST,
+    Calibration, ClockSource, DecodeConfig, Model, ReturnMode, Scan, ScanAssembler, RETURN_LAST,
     RETURN_STRONGEST,
 };
 
@@ -234,4 +234,58 @@ fn matches_nebula_reference_scan() {
         .any(|p| p.returns == RETURN_LAST | RETURN_STRONGEST));
     let rpm = scan.rpm.unwrap();
     assert!((500.0..700.0).contains(&rpm), "rpm {rpm}");
+}
+
+#[test]
+fn unsynchronised_bag_stamps_follow_the_bag_clock() {
+    let (Some(db3), Some(yaml)) = (
+        real("velodyne/nebula_vlp16_dual.db3"),
+        real("calib/nebula_VLP16.yaml"),
+    ) else {
+        return;
+    };
+    let calib = Calibration::from_ros_yaml(&std::fs::read_to_string(yaml).unwrap()).unwrap();
+    let tol_ns = (nebula_config().clock_tolerance_s * 1e9) as i64;
+    // This sensor's clock is ~1531 s behind the bag's: recorder hour + µs past the hour
+    // would put every point 25 min early.
+    let packets: Vec<(i64, Vec<u8>)> = read_db3(&db3).into_iter().flat_map(|m| m.1).collect();
+    let scans = decode_bag(&db3, &calib);
+    let (first_rec, last_rec) = (packets[0].0, packets.last().unwrap().0);
+    for (msg_stamp, s) in &scans {
+        let ClockSource::RecorderAligned { offset_ns } = s.clock else {
+            panic!("scan {} on the sensor clock", s.index);
+        };
+        assert!(
+            (1_520e9 as i64..1_540e9 as i64).contains(&offset_ns),
+            "offset {offset_ns} ns"
+        );
+        assert!(s.start_ns >= first_rec - tol_ns && s.end_ns <= last_rec + tol_ns);
+        // A scan completes in a message stamped after its last firing (within the latency).
+        if *msg_stamp != i64::MAX {
+            let lag = msg_stamp - s.end_ns;
+            assert!(
+                (-tol_ns..tol_ns).contains(&lag),
+                "scan {}: {lag} ns",
+                s.index
+            );
+        }
+    }
+    // Every point's time is within the tolerance of its packet's recorder stamp.
+    let all: Vec<i64> = scans
+        .iter()
+        .flat_map(|(_, s)| s.points.iter().map(|p| p.stamp_ns))
+        .collect();
+    let rec: Vec<i64> = packets.iter().map(|p| p.0).collect();
+    for t in all {
+        let i = rec.partition_point(|&r| r <= t);
+        let near = [i.saturating_sub(1), i.min(rec.len() - 1)]
+            .iter()
+            .map(|&j| (rec[j] - t).abs())
+            .min()
+            .unwrap();
+        assert!(
+            near <= tol_ns,
+            "point at {t} is {near} ns from every packet stamp"
+        );
+    }
 }

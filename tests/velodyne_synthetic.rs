@@ -6,8 +6,8 @@ use std::collections::HashMap;
 
 use labeler::sensor::velodyne::testing::Synth;
 use labeler::sensor::velodyne::{
-    Calibration, DecodeConfig, Model, ReturnFilter, ReturnMode, Scan, ScanAssembler, RETURN_LAST,
-    RETURN_STRONGEST,
+    Calibration, ClockSource, DecodeConfig, Model, ReturnFilter, ReturnMode, Scan, ScanAssembler,
+    RETURN_LAST, RETURN_STRONGEST,
 };
 
 const HOUR_NS: i64 = 3_600_000_000_000;
@@ -382,4 +382,98 @@ fn sensor_clock_hour_wrap_keeps_stamps_continuous() {
         (span as f64 - 60.0 * 1327.104e3).abs() < 1400e3,
         "span {span} ns"
     );
+}
+
+#[test]
+fn unsynchronised_sensor_clock_is_put_on_the_recorder_clock() {
+    // The sensor clock runs 25 min behind the recorder's (no GPS/PTP); recorder latency
+    // jitters by up to 1 ms; at packet 150 the recorder clock steps forward by 10 s.
+    let s = synth(Model::Vlp32c, ReturnMode::Strongest, 20);
+    let config = DecodeConfig::default();
+    let tol_ns = (config.clock_tolerance_s * 1e9) as i64;
+    let hour_base = 490_000 * HOUR_NS;
+    let (n, jump_at, jump_ns) = (300u64, 150usize, 10_000_000_000i64);
+    let (packets, expect) = stream(&s, n, hour_base, &config);
+    let skew_ns = 25 * 60 * 1_000_000_000i64;
+    // (sensor packet stamp, recorder stamp, bytes); stream() stamps = sensor + 2.5 ms.
+    let shifted: Vec<(i64, i64, [u8; 1206])> = packets
+        .iter()
+        .enumerate()
+        .map(|(k, (rec, p))| {
+            let jitter = (k as i64 * 37 % 11) * 100_000;
+            let jump = if k >= jump_at { jump_ns } else { 0 };
+            (rec - 2_500_000, rec + skew_ns + jitter + jump, *p)
+        })
+        .collect();
+    let mut asm = ScanAssembler::new(
+        &config,
+        Model::Vlp32c,
+        false,
+        &Calibration::builtin(s.model),
+    )
+    .unwrap();
+    assert_eq!(asm.clock(), None);
+    let mut scans = Vec::new();
+    for (k, (_, rec, p)) in shifted.iter().enumerate() {
+        scans.extend(asm.push(*rec, p).unwrap());
+        if k == 0 {
+            assert_eq!(
+                asm.clock(),
+                Some(ClockSource::RecorderAligned {
+                    offset_ns: skew_ns + 2_500_000
+                })
+            );
+        }
+    }
+    scans.extend(asm.finish());
+    // One offset per stretch: recorder − sensor time of the stretch's first packet.
+    let off1 = shifted[0].1 - shifted[0].0;
+    let off2 = shifted[jump_at].1 - shifted[jump_at].0;
+    assert_eq!(
+        asm.clock(),
+        Some(ClockSource::RecorderAligned { offset_ns: off2 })
+    );
+    assert_eq!(asm.counters().clock_changes, 1);
+    assert_eq!(
+        scans[0].clock,
+        ClockSource::RecorderAligned { offset_ns: off1 }
+    );
+    let sensor_stamps: Vec<i64> = shifted.iter().map(|s| s.0).collect();
+    let packet_of = |sensor_ns: i64| {
+        sensor_stamps
+            .partition_point(|&t| t <= sensor_ns)
+            .checked_sub(1)
+    };
+    let mut seen = 0usize;
+    for p in scans.iter().flat_map(|s| &s.points) {
+        // Relative timing exact: the stamp minus its stretch's offset is the sensor time of
+        // one expected firing, in a packet of that stretch.
+        let (sensor_ns, k) = [(off1, false), (off2, true)]
+            .iter()
+            .filter_map(|&(o, after_jump)| {
+                let t = p.stamp_ns - o;
+                let k = packet_of(t)?;
+                ((k >= jump_at) == after_jump && expect.contains_key(&(p.laser_id, t, p.returns)))
+                    .then_some((t, k))
+            })
+            .next()
+            .unwrap_or_else(|| panic!("stamp {} matches no sensor time", p.stamp_ns));
+        let want_off = if k >= jump_at { off2 } else { off1 };
+        assert_eq!(p.stamp_ns - sensor_ns, want_off, "packet {k}");
+        // And on the recorder's clock: within the tolerance of the packet's recorder stamp.
+        let d = (p.stamp_ns - shifted[k].1).abs();
+        assert!(d <= tol_ns, "packet {k}: {d} ns from the recorder stamp");
+        seen += 1;
+    }
+    assert_eq!(seen, expect.len());
+}
+
+#[test]
+fn synchronised_sensor_clock_is_kept() {
+    let s = synth(Model::Vlp16, ReturnMode::Strongest, 40);
+    let config = DecodeConfig::default();
+    let (scans, asm, _) = run(&s, 50, &config);
+    assert_eq!(asm.clock(), Some(ClockSource::Sensor));
+    assert_eq!(asm.counters().clock_changes, 0);
+    assert!(scans.iter().all(|s| s.clock == ClockSource::Sensor));
 }

@@ -160,6 +160,12 @@ pub fn run(args: DecodeArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             },
             summary.points
         );
+        println!(
+            "clock: {} (sensor time + {:.3} s, {} changes)",
+            summary.clock,
+            summary.clock_offset_ns as f64 * 1e-9,
+            summary.clock_changes
+        );
         if summary.lost() > 0 || summary.duplicate_packets + summary.out_of_order_packets > 0 {
             println!(
                 "skipped: {} corrupt packets, {} unreadable messages, {} dropped packets in {} gaps, \
@@ -173,7 +179,9 @@ pub fn run(args: DecodeArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                 if summary.truncated { ", file truncated" } else { "" }
             );
             for s in &summary.skips {
-                let at = s.msg_index.map_or(String::new(), |i| format!("message {i}: "));
+                let at = s
+                    .msg_index
+                    .map_or(String::new(), |i| format!("message {i}: "));
                 println!("  {at}{}", s.reason);
             }
         }
@@ -181,13 +189,22 @@ pub fn run(args: DecodeArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     Ok(Outcome::from_lost(summary.lost()))
 }
 
-fn write_scan(dir: &Path, scan: &Scan, columns: usize, formats: &[OutFormat]) -> anyhow::Result<()> {
+fn write_scan(
+    dir: &Path,
+    scan: &Scan,
+    columns: usize,
+    formats: &[OutFormat],
+) -> anyhow::Result<()> {
     let stem = format!("{:06}", scan.index);
     if formats.contains(&OutFormat::Npy) {
         let image = RangeImage::from_scan(scan, columns);
         let path = dir.join(format!("{stem}.npy"));
-        npy::write_f32(&path, &[image.rows, image.cols, CHANNELS.len()], &image.data)
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        npy::write_f32(
+            &path,
+            &[image.rows, image.cols, CHANNELS.len()],
+            &image.data,
+        )
+        .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if formats.contains(&OutFormat::Pcd) {
         let points: Vec<pcd::PcdPoint> = scan

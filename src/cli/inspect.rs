@@ -144,7 +144,10 @@ fn print_text(out: &InspectOut) {
         println!("duration  {d:.3} s");
     }
     println!();
-    println!("{:<32} {:<40} {:>8} {:>9}", "topic", "type", "count", "rate Hz");
+    println!(
+        "{:<32} {:<40} {:>8} {:>9}",
+        "topic", "type", "count", "rate Hz"
+    );
     for t in &out.topics {
         let rate = t.rate_hz.map_or("-".to_string(), |r| format!("{r:.2}"));
         println!(
@@ -175,6 +178,12 @@ fn print_text(out: &InspectOut) {
             );
             println!("points                {}", v.points);
             println!(
+                "clock                 {} (offset {:.3} s, {} changes)",
+                v.clock,
+                v.clock_offset_ns as f64 * 1e-9,
+                v.clock_changes
+            );
+            println!(
                 "dropped packets       {} (in {} gaps)",
                 v.dropped_packets, v.gaps
             );
@@ -183,7 +192,9 @@ fn print_text(out: &InspectOut) {
             println!("corrupt packets       {}", v.corrupt_packets);
             println!("unreadable messages   {}", v.bad_messages);
             for s in &v.skips {
-                let at = s.msg_index.map_or(String::new(), |i| format!("message {i}: "));
+                let at = s
+                    .msg_index
+                    .map_or(String::new(), |i| format!("message {i}: "));
                 println!("  skipped {at}{}", s.reason);
             }
         }

@@ -350,9 +350,13 @@ impl ScanAssembler {
                 sweep_from = Some((daz as f64, prev.base_ns));
             }
         }
+        let changes = self.counters.clock_changes;
         let base_ns = self.packet_stamp_ns(recorder_stamp_ns, toh);
         let clock = self.clock.unwrap_or_default();
-        let sweep = sweep_from.map(|(daz, prev_ns)| (daz, base_ns.saturating_sub(prev_ns)));
+        // Across a clock change the stamp difference is not the sensor's: no rate sample.
+        let sweep = sweep_from
+            .filter(|_| self.counters.clock_changes == changes)
+            .map(|(daz, prev_ns)| (daz, base_ns.saturating_sub(prev_ns)));
         self.recent[self.recent_pos] = (toh, first_az);
         self.recent_pos = (self.recent_pos + 1) % self.recent.len();
         self.recent_len = (self.recent_len + 1).min(self.recent.len());
