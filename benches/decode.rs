@@ -37,6 +37,25 @@ fn input() -> (Vec<(i64, [u8; 1206])>, f64) {
     (packets, n as f64 * synth.packet_period_us() * 1e-6)
 }
 
+/// Packets → scans only (no range image): the decoder and assembler stage alone.
+fn decode_scans(
+    packets: &[(i64, [u8; 1206])],
+    config: &DecodeConfig,
+    calib: &Calibration,
+) -> usize {
+    let mut asm = ScanAssembler::new(config, Model::Vlp32c, false, calib).unwrap();
+    let mut points = 0;
+    for (stamp, p) in packets {
+        for s in asm.push(*stamp, p).unwrap() {
+            points += std::hint::black_box(s).points.len();
+        }
+    }
+    for s in asm.finish() {
+        points += std::hint::black_box(s).points.len();
+    }
+    points
+}
+
 fn decode_all(packets: &[(i64, [u8; 1206])], config: &DecodeConfig, calib: &Calibration) -> usize {
     let mut asm = ScanAssembler::new(config, Model::Vlp32c, false, calib).unwrap();
     let mut points = 0;
@@ -74,6 +93,9 @@ fn bench(c: &mut Criterion) {
     );
     let mut g = c.benchmark_group("decode");
     g.throughput(Throughput::Elements(points as u64));
+    g.bench_function("vlp32c_packets_to_scans", |b| {
+        b.iter(|| decode_scans(std::hint::black_box(&packets), &config, &calib))
+    });
     g.bench_function("vlp32c_packets_to_range_images", |b| {
         b.iter(|| decode_all(std::hint::black_box(&packets), &config, &calib))
     });

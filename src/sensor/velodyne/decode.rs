@@ -41,8 +41,8 @@ pub(crate) struct Decoder {
     min_range_m: f32,
     max_range_m: f32,
     filter: ReturnFilter,
-    /// cos, sin of every 0.01° step.
-    trig: Vec<(f32, f32)>,
+    /// cos, sin of every 0.01° step (fixed size: indexing needs no bounds check).
+    trig: Box<[(f32, f32); 36000]>,
 }
 
 /// Packet stamp in ns since the epoch: the recorder stamp gives the hour, the sensor the µs
@@ -107,12 +107,11 @@ impl Decoder {
                 *o = (us * 1000.0).round() as i64;
             }
         }
-        let trig = (0..36000)
-            .map(|i| {
-                let a = (i as f64 / 100.0).to_radians();
-                (a.cos() as f32, a.sin() as f32)
-            })
-            .collect();
+        let mut trig = Box::new([(1f32, 0f32); 36000]);
+        for (i, t) in trig.iter_mut().enumerate() {
+            let a = (i as f64 / 100.0).to_radians();
+            *t = (a.cos() as f32, a.sin() as f32);
+        }
         Decoder {
             model,
             channels,
@@ -170,6 +169,8 @@ impl Decoder {
             _ => RETURN_STRONGEST,
         };
         out.reserve(BLOCKS * CHANNELS);
+        // Far from the ends of i64, so adding a firing offset (< 2 ms) cannot overflow.
+        let packet_stamp_ns = packet_stamp_ns.clamp(i64::MIN / 2, i64::MAX / 2);
         for b in (0..BLOCKS).step_by(step) {
             let az_cdeg = p.azimuth_cdeg(b) as f32;
             let step_cdeg = steps[b] as f32;
@@ -177,7 +178,7 @@ impl Decoder {
             let offsets = &self.offset_ns[firing];
             for (ch, c) in self.channels.iter().enumerate() {
                 let az = az_cdeg + step_cdeg * c.frac;
-                let stamp_ns = packet_stamp_ns.saturating_add(offsets[ch]);
+                let stamp_ns = packet_stamp_ns + offsets[ch];
                 if step == 1 {
                     if self.push_point(p, b, ch, c, az, stamp_ns, single_flag, out) {
                         on_block(b as u8);
@@ -245,9 +246,10 @@ impl Decoder {
         if az >= 36000.0 {
             az -= 36000.0;
         }
-        let i = (az as usize).min(35999);
+        // Via u32: a float to 64-bit unsigned conversion is several instructions.
+        let i = (az as u32).min(35999) as usize;
         let f = (az - i as f32) * CDEG_TO_RAD;
-        let (c0, s0) = self.trig.get(i).copied().unwrap_or((1.0, 0.0));
+        let (c0, s0) = self.trig[i];
         // First-order step from the table entry: error below 1e-8.
         let cos = c0 - f * s0;
         let sin = s0 + f * c0;

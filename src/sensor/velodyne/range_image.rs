@@ -87,7 +87,7 @@ impl RangeImage {
                 phase -= 360.0;
             }
             let u = phase * per_deg;
-            let col = (u as usize).min(cols - 1);
+            let col = (u as u32 as usize).min(cols - 1);
             let row = (p.ring as usize).min(rows - 1);
             point_cell.push((row as u16, col as u16));
             let cell = row * cols + col;
