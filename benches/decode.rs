@@ -61,10 +61,9 @@ fn decode_all(packets: &[(i64, [u8; 1206])], config: &DecodeConfig, calib: &Cali
     let mut points = 0;
     // One image reused across scans, as a writer loop would.
     let mut img: Option<RangeImage> = None;
-    let mut scratch = Vec::new();
     let mut image = |s: labeler::sensor::velodyne::Scan| {
         match &mut img {
-            Some(i) => i.fill(&s, config.columns, &mut scratch),
+            Some(i) => i.fill(&s, config.columns),
             None => img = Some(RangeImage::from_scan(&s, config.columns)),
         }
         points += s.points.len();

@@ -137,7 +137,6 @@ fn vlp16_dual_image_prefers_strongest_and_other_widths() {
 fn refilled_image_equals_fresh_one() {
     let s = scans(Model::Vlp16, ReturnMode::Strongest, 40, 200, 10.0);
     let mut img = RangeImage::from_scan(&s[1], 900);
-    let mut scratch = Vec::new();
-    img.fill(&s[0], 1800, &mut scratch);
+    img.fill(&s[0], 1800);
     assert_eq!(img, RangeImage::from_scan(&s[0], 1800));
 }

@@ -46,13 +46,13 @@ impl RangeImage {
             point_cell: Vec::new(),
             cell_point: Vec::new(),
         };
-        img.fill(scan, columns, &mut Vec::new());
+        img.fill(scan, columns);
         img
     }
 
-    /// [`RangeImage::from_scan`] into this image's buffers (and `scratch`), reusing their
-    /// memory: first touches of fresh pages dominate the cost of a new 2 MB image per scan.
-    pub fn fill(&mut self, scan: &Scan, columns: usize, scratch: &mut Vec<f32>) {
+    /// [`RangeImage::from_scan`] into this image's buffers, reusing their memory: first
+    /// touches of fresh pages dominate the cost of a new 2 MB image per scan.
+    pub fn fill(&mut self, scan: &Scan, columns: usize) {
         let cols = columns.clamp(1, 36000);
         let rows = scan.row_elevation_deg.len().max(1);
         let nc = CHANNELS.len();
@@ -62,9 +62,6 @@ impl RangeImage {
         let cell_point = &mut self.cell_point;
         cell_point.clear();
         cell_point.resize(cells, NO_POINT);
-        let cell_key = scratch;
-        cell_key.clear();
-        cell_key.resize(cells, f32::INFINITY);
         let point_cell = &mut self.point_cell;
         point_cell.clear();
         point_cell.reserve(scan.points.len());
@@ -73,38 +70,49 @@ impl RangeImage {
         data.resize(cells * nc, 0.0);
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
-        let elevation_deg: Vec<f32> = (0..rows)
-            .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
-            .collect();
-        // One pass: a winner writes its cell at once; a later winner overwrites it.
-        for (i, p) in scan.points.iter().enumerate() {
-            // Azimuth and cut are both in [0, 360): one branch wraps (no fmod per point).
-            let mut phase = p.azimuth_deg - cut;
+        // Column coordinate of an azimuth. Azimuth and cut are both in [0, 360): one branch
+        // wraps (no fmod per point).
+        let u_of = |azimuth_deg: f32| {
+            let mut phase = azimuth_deg - cut;
             if phase < 0.0 {
                 phase += 360.0;
             }
             if phase >= 360.0 {
                 phase -= 360.0;
             }
-            let u = phase * per_deg;
+            phase * per_deg
+        };
+        let elevation_deg: Vec<f32> = (0..rows)
+            .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
+            .collect();
+        // One pass: a winner writes its cell at once; a later winner overwrites it.
+        for (i, p) in scan.points.iter().enumerate() {
+            let u = u_of(p.azimuth_deg);
             let col = (u as u32 as usize).min(cols - 1);
             let row = (p.ring as usize).min(rows - 1);
             point_cell.push((row as u16, col as u16));
             let cell = row * cols + col;
-            let key = (u - (col as f32 + 0.5)).abs();
+            let centre = col as f32 + 0.5;
             let current = cell_point[cell];
-            // Points come in firing order, so an equal key keeps the earlier firing unless the
-            // newcomer is the strongest return of the same firing.
-            let wins = key < cell_key[cell]
-                || (key == cell_key[cell]
-                    && current != NO_POINT
-                    && p.returns & RETURN_STRONGEST != 0
-                    && scan.points[current as usize].returns & RETURN_STRONGEST == 0
-                    && scan.points[current as usize].stamp_ns == p.stamp_ns);
+            // The holder's key is recomputed (same arithmetic) rather than kept: most cells
+            // get one point, and a key buffer is another image-sized write per scan.
+            let wins = match scan.points.get(current as usize) {
+                None => true,
+                Some(held) => {
+                    let key = (u - centre).abs();
+                    let held_key = (u_of(held.azimuth_deg) - centre).abs();
+                    // Points come in firing order, so an equal key keeps the earlier firing
+                    // unless the newcomer is the strongest return of the same firing.
+                    key < held_key
+                        || (key == held_key
+                            && p.returns & RETURN_STRONGEST != 0
+                            && held.returns & RETURN_STRONGEST == 0
+                            && held.stamp_ns == p.stamp_ns)
+                }
+            };
             if !wins {
                 continue;
             }
-            cell_key[cell] = key;
             cell_point[cell] = i as u32;
             let o = cell * nc;
             let Some(px) = data.get_mut(o..o + nc) else {
@@ -119,7 +127,7 @@ impl RangeImage {
                 p.azimuth_deg,
                 elevation_deg[row],
                 1.0,
-                (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3,
+                p.stamp_ns.wrapping_sub(scan.start_ns) as f32 * 1e-3,
             ]);
         }
     }
