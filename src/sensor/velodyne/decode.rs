@@ -1,7 +1,7 @@
 //! One packet → points: per-channel firing time, azimuth interpolation inside a block,
 //! calibration, range filter, return flags.
 
-use super::raw::{RawPacket, BLOCKS, CHANNELS};
+use super::raw::{RawPacket, BLOCKS, BLOCK_LEN, CHANNELS};
 use super::scan::{Point, RETURN_LAST, RETURN_STRONGEST};
 use super::{Calibration, Model, ReturnFilter, ReturnMode};
 
@@ -176,31 +176,33 @@ impl Decoder {
             let step_cdeg = steps[b] as f32;
             let firing = b / step;
             let offsets = &self.offset_ns[firing];
+            // Dual: the last-return block and its strongest-return partner.
+            let blocks = [p.block(b), p.block((b + 1).min(BLOCKS - 1))];
             for (ch, c) in self.channels.iter().enumerate() {
                 let az = az_cdeg + step_cdeg * c.frac;
                 let stamp_ns = packet_stamp_ns + offsets[ch];
                 if step == 1 {
-                    if self.push_point(p, b, ch, c, az, stamp_ns, single_flag, out) {
+                    if self.push_point(blocks[0], ch, c, az, stamp_ns, single_flag, out) {
                         on_block(b as u8);
                     }
                 } else {
-                    let last = p.distance_raw(b, ch);
-                    let strongest = p.distance_raw(b + 1, ch);
+                    let last = distance_raw(blocks[0], ch);
+                    let strongest = distance_raw(blocks[1], ch);
                     const BOTH: u8 = RETURN_LAST | RETURN_STRONGEST;
                     // A firing's only valid return, or two identical ones, is one point flagged
                     // both (from the last-return block when it has it), as nebula does.
                     let (first, second) = if last == strongest || strongest == 0 {
-                        ((b, BOTH), None)
+                        ((0, BOTH), None)
                     } else if last == 0 {
-                        ((b + 1, BOTH), None)
+                        ((1, BOTH), None)
                     } else {
-                        ((b, RETURN_LAST), Some((b + 1, RETURN_STRONGEST)))
+                        ((0, RETURN_LAST), Some((1, RETURN_STRONGEST)))
                     };
-                    for (block, flags) in std::iter::once(first).chain(second) {
+                    for (k, flags) in std::iter::once(first).chain(second) {
                         if self.keep(flags)
-                            && self.push_point(p, block, ch, c, az, stamp_ns, flags, out)
+                            && self.push_point(blocks[k], ch, c, az, stamp_ns, flags, out)
                         {
-                            on_block(block as u8);
+                            on_block((b + k) as u8);
                         }
                     }
                 }
@@ -222,8 +224,7 @@ impl Decoder {
     #[inline(always)]
     fn push_point(
         &self,
-        p: &RawPacket,
-        block: usize,
+        block: &[u8; BLOCK_LEN],
         ch: usize,
         c: &Channel,
         firing_az_cdeg: f32,
@@ -231,7 +232,7 @@ impl Decoder {
         flags: u8,
         out: &mut Vec<Point>,
     ) -> bool {
-        let raw = p.distance_raw(block, ch);
+        let raw = distance_raw(block, ch);
         if raw == 0 {
             return false;
         }
@@ -261,13 +262,21 @@ impl Decoder {
             range_m: d,
             azimuth_deg: az / 100.0,
             stamp_ns,
-            intensity: p.reflectivity(block, ch),
+            intensity: block[4 + ch * 3 + 2],
             laser_id: c.laser_id,
             ring: c.ring,
             returns: flags,
         });
         true
     }
+}
+
+/// Raw distance of channel `ch` (< 32) in one block's bytes; the index stays provably inside
+/// the block, so no per-point bounds check.
+#[inline(always)]
+fn distance_raw(block: &[u8; BLOCK_LEN], ch: usize) -> u16 {
+    let o = 4 + ch * 3;
+    u16::from_le_bytes([block[o], block[o + 1]])
 }
 
 #[cfg(test)]

@@ -123,6 +123,14 @@ impl<'a> RawPacket<'a> {
         ])
     }
 
+    /// The 100 bytes of `block`: flag, azimuth, 32 × (distance, reflectivity). Panics when
+    /// `block` >= [`BLOCKS`] (a caller's bug, not bad input).
+    #[inline]
+    pub fn block(&self, block: usize) -> &'a [u8; BLOCK_LEN] {
+        let (blocks, _) = self.bytes.as_chunks::<BLOCK_LEN>();
+        &blocks[block]
+    }
+
     pub fn return_mode(&self) -> ReturnMode {
         self.return_mode
     }
