@@ -46,13 +46,13 @@ impl RangeImage {
             point_cell: Vec::new(),
             cell_point: Vec::new(),
         };
-        img.fill(scan, columns, &mut Vec::new());
+        img.fill(scan, columns);
         img
     }
 
-    /// [`RangeImage::from_scan`] into this image's buffers (and `scratch`), reusing their
-    /// memory: first touches of fresh pages dominate the cost of a new 2 MB image per scan.
-    pub fn fill(&mut self, scan: &Scan, columns: usize, scratch: &mut Vec<f32>) {
+    /// [`RangeImage::from_scan`] into this image's buffers, reusing their memory: first
+    /// touches of fresh pages dominate the cost of a new 2 MB image per scan.
+    pub fn fill(&mut self, scan: &Scan, columns: usize) {
         let cols = columns.clamp(1, 36000);
         let rows = scan.row_elevation_deg.len().max(1);
         let nc = CHANNELS.len();
@@ -62,53 +62,58 @@ impl RangeImage {
         let cell_point = &mut self.cell_point;
         cell_point.clear();
         cell_point.resize(cells, NO_POINT);
-        let cell_key = scratch;
-        cell_key.clear();
-        cell_key.resize(cells, f32::INFINITY);
         let point_cell = &mut self.point_cell;
         point_cell.clear();
         point_cell.reserve(scan.points.len());
+        let data = &mut self.data;
+        data.clear();
+        data.resize(cells * nc, 0.0);
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
-        for (i, p) in scan.points.iter().enumerate() {
-            // Azimuth and cut are both in [0, 360): one branch wraps (no fmod per point).
-            let mut phase = p.azimuth_deg - cut;
+        // Column coordinate of an azimuth. Azimuth and cut are both in [0, 360): one branch
+        // wraps (no fmod per point).
+        let u_of = |azimuth_deg: f32| {
+            let mut phase = azimuth_deg - cut;
             if phase < 0.0 {
                 phase += 360.0;
             }
             if phase >= 360.0 {
                 phase -= 360.0;
             }
-            let u = phase * per_deg;
-            let col = (u as usize).min(cols - 1);
+            phase * per_deg
+        };
+        let elevation_deg: Vec<f32> = (0..rows)
+            .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
+            .collect();
+        // One pass: a winner writes its cell at once; a later winner overwrites it.
+        for (i, p) in scan.points.iter().enumerate() {
+            let u = u_of(p.azimuth_deg);
+            let col = (u as u32 as usize).min(cols - 1);
             let row = (p.ring as usize).min(rows - 1);
             point_cell.push((row as u16, col as u16));
             let cell = row * cols + col;
-            let key = (u - (col as f32 + 0.5)).abs();
+            let centre = col as f32 + 0.5;
             let current = cell_point[cell];
-            // Points come in firing order, so an equal key keeps the earlier firing unless the
-            // newcomer is the strongest return of the same firing.
-            let wins = key < cell_key[cell]
-                || (key == cell_key[cell]
-                    && current != NO_POINT
-                    && p.returns & RETURN_STRONGEST != 0
-                    && scan.points[current as usize].returns & RETURN_STRONGEST == 0
-                    && scan.points[current as usize].stamp_ns == p.stamp_ns);
-            if wins {
-                cell_key[cell] = key;
-                cell_point[cell] = i as u32;
-            }
-        }
-        let data = &mut self.data;
-        data.clear();
-        data.resize(cells * nc, 0.0);
-        // In point order: reads stay sequential (cell order would jump through the points).
-        for (i, (p, &(row, col))) in scan.points.iter().zip(point_cell.iter()).enumerate() {
-            let (row, col) = (row as usize, col as usize);
-            let cell = row * cols + col;
-            if cell_point[cell] != i as u32 {
+            // The holder's key is recomputed (same arithmetic) rather than kept: most cells
+            // get one point, and a key buffer is another image-sized write per scan.
+            let wins = match scan.points.get(current as usize) {
+                None => true,
+                Some(held) => {
+                    let key = (u - centre).abs();
+                    let held_key = (u_of(held.azimuth_deg) - centre).abs();
+                    // Points come in firing order, so an equal key keeps the earlier firing
+                    // unless the newcomer is the strongest return of the same firing.
+                    key < held_key
+                        || (key == held_key
+                            && p.returns & RETURN_STRONGEST != 0
+                            && held.returns & RETURN_STRONGEST == 0
+                            && held.stamp_ns == p.stamp_ns)
+                }
+            };
+            if !wins {
                 continue;
             }
+            cell_point[cell] = i as u32;
             let o = cell * nc;
             let Some(px) = data.get_mut(o..o + nc) else {
                 continue;
@@ -120,9 +125,9 @@ impl RangeImage {
                 p.intensity as f32,
                 p.range_m,
                 p.azimuth_deg,
-                scan.row_elevation_deg.get(row).copied().unwrap_or(0.0),
+                elevation_deg[row],
                 1.0,
-                (p.stamp_ns.saturating_sub(scan.start_ns)) as f32 * 1e-3,
+                p.stamp_ns.wrapping_sub(scan.start_ns) as f32 * 1e-3,
             ]);
         }
     }
