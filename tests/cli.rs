@@ -46,5 +46,8 @@ fn bad_config_exits_one_and_names_the_key() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("wrong_key") && err.contains("bad.toml"), "{err}");
+    assert!(
+        err.contains("wrong_key") && err.contains("bad.toml"),
+        "{err}"
+    );
 }

@@ -3,7 +3,7 @@
 //! Skipped with a printed reason when ../shared/data/real is absent.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use labeler::dataset::pcd::read_pcd;
 use labeler::pipeline::{decode_recording, DecodeSummary};
@@ -25,7 +25,7 @@ fn real(rel: &str) -> Option<PathBuf> {
     }
 }
 
-fn decode_all(path: &PathBuf, config: &DecodeConfig) -> (DecodeSummary, Vec<Scan>) {
+fn decode_all(path: &Path, config: &DecodeConfig) -> (DecodeSummary, Vec<Scan>) {
     let mut scans = Vec::new();
     let summary = decode_recording(path, None, &RecordingConfig::default(), config, |s| {
         scans.push(s);

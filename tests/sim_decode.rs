@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::io::Cursor;
 
-use arrow::array::{Array, AsArray};
+use arrow::array::AsArray;
 use arrow::compute::cast;
 use arrow::datatypes::{DataType, Float64Type, Int64Type, UInt8Type};
 use labeler::pipeline::decode_recording;
@@ -76,8 +76,16 @@ fn decoded_simulated_bag_matches_truth() {
     let mut truth = Vec::new();
     for batch in reader {
         let b = batch.unwrap();
-        let laser = b.column_by_name("laser").unwrap().as_primitive::<UInt8Type>().clone();
-        let stamp = b.column_by_name("stamp_ns").unwrap().as_primitive::<Int64Type>().clone();
+        let laser = b
+            .column_by_name("laser")
+            .unwrap()
+            .as_primitive::<UInt8Type>()
+            .clone();
+        let stamp = b
+            .column_by_name("stamp_ns")
+            .unwrap()
+            .as_primitive::<Int64Type>()
+            .clone();
         let az = column_f64(&b, "azimuth_deg");
         let noisy = column_f64(&b, "range_noisy_m");
         for i in 0..b.num_rows() {
