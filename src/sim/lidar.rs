@@ -2,42 +2,9 @@
 
 use crate::recording::VELODYNE_PACKET_LEN;
 
-/// VLP-32C laser table in firing order: (elevation °, ROS `rot_correction` °), from VELODYNE.md.
-/// One constant so the decoder's built-in table can later be shared with it.
-pub const VLP32C_LASERS_DEG: [(f64, f64); 32] = [
-    (-25.0, -1.4),
-    (-1.0, 4.2),
-    (-1.667, -1.4),
-    (-15.639, 1.4),
-    (-11.31, -1.4),
-    (0.0, 1.4),
-    (-0.667, -4.2),
-    (-8.843, 1.4),
-    (-7.254, -1.4),
-    (0.333, 4.2),
-    (-0.333, -1.4),
-    (-6.148, 1.4),
-    (-5.333, -4.2),
-    (1.333, 1.4),
-    (0.667, -4.2),
-    (-4.0, 1.4),
-    (-4.667, -1.4),
-    (1.667, 4.2),
-    (1.0, -1.4),
-    (-3.667, 4.2),
-    (-3.333, -4.2),
-    (3.333, 1.4),
-    (2.333, -1.4),
-    (-2.667, 1.4),
-    (-3.0, -1.4),
-    (7.0, 1.4),
-    (4.667, -1.4),
-    (-2.333, 4.2),
-    (-2.0, -4.2),
-    (15.0, 1.4),
-    (10.333, -1.4),
-    (-1.333, 1.4),
-];
+/// VLP-32C laser table in firing order: (elevation °, ROS `rot_correction` °), the decoder's
+/// built-in table (checked against the VeloView calibration file in the decoder's tests).
+pub use crate::sensor::velodyne::VLP32C_LASERS_DEG;
 
 /// Lasers per block.
 pub const LASERS: usize = 32;

@@ -21,28 +21,23 @@ use super::town::{LaneKind, Town};
 use super::SimError;
 
 /// Local metric frame ↔ WGS84 through PROJ: transverse Mercator at the town origin (x east,
-/// y north, metres). One small type so it can later be routed through `geo`.
+/// y north, metres), the same definition `geo::Projector::local` gives the map commands.
 pub struct LocalProjection {
-    proj: proj::Proj,
+    proj: crate::geo::Projector,
 }
 
 impl LocalProjection {
     pub fn new(lat0_deg: f64, lon0_deg: f64) -> Result<LocalProjection, SimError> {
-        let def = format!(
-            "+proj=tmerc +lat_0={lat0_deg} +lon_0={lon0_deg} +k=1 +x_0=0 +y_0=0 +ellps=WGS84"
-        );
-        let proj =
-            proj::Proj::new(&def).map_err(|e| SimError::Projection(format!("{def}: {e}")))?;
+        let proj = crate::geo::Projector::local(lat0_deg, lon0_deg)
+            .map_err(|e| SimError::Projection(e.to_string()))?;
         Ok(LocalProjection { proj })
     }
 
     /// (lat, lon) in degrees of local (x, y).
     pub fn to_lat_lon(&self, x_m: f64, y_m: f64) -> Result<(f64, f64), SimError> {
-        let (lon, lat) = self
-            .proj
-            .project((x_m, y_m), true)
-            .map_err(|e| SimError::Projection(format!("inverse of ({x_m}, {y_m}): {e}")))?;
-        Ok((lat.to_degrees(), lon.to_degrees()))
+        self.proj
+            .inverse(x_m, y_m)
+            .map_err(|e| SimError::Projection(e.to_string()))
     }
 }
 

@@ -27,8 +27,9 @@ pub struct Calibration {
     pub distance_resolution_m: f64,
 }
 
-// VLP-32C, user manual table 9-2 (elevation °, azimuth offset ° as ROS rot_correction).
-const VLP32C: [(f64, f64); 32] = [
+/// VLP-32C in firing order, user manual table 9-2: (elevation °, azimuth offset as ROS
+/// `rot_correction` °). Also the simulator's sensor model.
+pub const VLP32C_LASERS_DEG: [(f64, f64); 32] = [
     (-25.0, -1.4),
     (-1.0, 4.2),
     (-1.667, -1.4),
@@ -114,7 +115,13 @@ impl Calibration {
     /// The model's nominal table (no per-unit offsets).
     pub fn builtin(model: Model) -> Calibration {
         let (lasers, res): (Vec<_>, f64) = match model {
-            Model::Vlp32c => (VLP32C.iter().map(|&(e, r)| laser(e, r)).collect(), 0.004),
+            Model::Vlp32c => (
+                VLP32C_LASERS_DEG
+                    .iter()
+                    .map(|&(e, r)| laser(e, r))
+                    .collect(),
+                0.004,
+            ),
             Model::Vlp16 => (
                 VLP16_ELEVATION_DEG.iter().map(|&e| laser(e, 0.0)).collect(),
                 0.002,

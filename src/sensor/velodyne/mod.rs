@@ -21,7 +21,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-pub use calib::{Calibration, LaserCalibration};
+pub use calib::{Calibration, LaserCalibration, VLP32C_LASERS_DEG};
 pub use range_image::{RangeImage, CHANNELS, NO_POINT};
 pub use raw::{packet_info, PacketInfo, RawError, RawPacket};
 pub use scan::{ClockSource, Counters, Point, Scan, ScanAssembler, RETURN_LAST, RETURN_STRONGEST};
