@@ -358,13 +358,41 @@ fn polygons_of(f: &MetricFeature) -> Result<Vec<Polygon<f64>>, MapError> {
     Ok(polys)
 }
 
+/// Holes narrower than this (mean width 2·area/perimeter) are slivers left where two lanelets'
+/// shared boundary is drawn twice with slightly different vertices, not medians or islands:
+/// they are dropped so that such a seam is not a road edge.
+pub const SLIVER_WIDTH_M: f64 = 0.05;
+
 fn union(polys: &[Polygon<f64>]) -> MultiPolygon<f64> {
+    use ::geo::{Area, Euclidean, Length};
     if polys.is_empty() {
         return MultiPolygon::new(vec![]);
     }
     // unary_union picks its fill rule from the first ring's winding: orient all alike.
     let oriented: Vec<Polygon<f64>> = polys.iter().map(|p| p.orient(Direction::Default)).collect();
-    ::geo::unary_union(&oriented).orient(Direction::Default)
+    let merged = ::geo::unary_union(&oriented).orient(Direction::Default);
+    let mut slivers = 0usize;
+    let cleaned = merged
+        .into_iter()
+        .map(|p| {
+            let (exterior, interiors) = p.into_inner();
+            let kept = interiors
+                .into_iter()
+                .filter(|ring| {
+                    let area = Polygon::new(ring.clone(), vec![]).unsigned_area();
+                    let perimeter = Euclidean.length(ring);
+                    let wide = perimeter > 0.0 && 2.0 * area / perimeter >= SLIVER_WIDTH_M;
+                    slivers += usize::from(!wide);
+                    wide
+                })
+                .collect();
+            Polygon::new(exterior, kept)
+        })
+        .collect();
+    if slivers > 0 {
+        log::info!("road union: dropped {slivers} sliver holes narrower than {SLIVER_WIDTH_M} m");
+    }
+    MultiPolygon::new(cleaned)
 }
 
 impl RoadMap {
@@ -542,5 +570,24 @@ mod tests {
             }
         }
         assert!(inside_grid > 10_000, "{inside_grid}");
+    }
+
+    #[test]
+    fn sliver_between_twice_drawn_boundaries_is_not_a_hole() {
+        use ::geo::{polygon, Area};
+        // Two 10 m × 1 m lanes whose shared boundary bows ±1 mm differently: a 4 m lens hole.
+        let a = polygon![(x: 0.0, y: 0.0), (x: 10.0, y: 0.0), (x: 10.0, y: 1.0), (x: 7.0, y: 1.0),
+            (x: 5.0, y: 0.999), (x: 3.0, y: 1.0), (x: 0.0, y: 1.0)];
+        let b = polygon![(x: 0.0, y: 1.0), (x: 3.0, y: 1.0), (x: 5.0, y: 1.001), (x: 7.0, y: 1.0),
+            (x: 10.0, y: 1.0), (x: 10.0, y: 2.0), (x: 0.0, y: 2.0)];
+        let u = union(&[a, b]);
+        assert_eq!(u.0.len(), 1);
+        assert!(u.0[0].interiors().is_empty(), "{:?}", u.0[0].interiors());
+        assert!((u.unsigned_area() - 20.0).abs() < 0.01);
+        // A real hole (a 2 m × 2 m island) is kept.
+        let ring = polygon![exterior: [(x: 0.0, y: 0.0), (x: 10.0, y: 0.0), (x: 10.0, y: 10.0),
+            (x: 0.0, y: 10.0)], interiors: [[(x: 4.0, y: 4.0), (x: 6.0, y: 4.0),
+            (x: 6.0, y: 6.0), (x: 4.0, y: 6.0)]]];
+        assert_eq!(union(&[ring]).0[0].interiors().len(), 1);
     }
 }
