@@ -3,27 +3,15 @@
 //! Skipped with a printed reason when ../shared/data/real is absent.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use labeler::dataset::pcd::read_pcd;
 use labeler::pipeline::{decode_recording, DecodeSummary};
 use labeler::recording::RecordingConfig;
 use labeler::sensor::velodyne::{DecodeConfig, Scan};
 
-fn real(rel: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/real")
-        .join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "skipped: {} is absent (real captures live outside the repository)",
-            p.display()
-        );
-        None
-    }
-}
+mod common;
+use common::real;
 
 fn decode_all(path: &Path, config: &DecodeConfig) -> (DecodeSummary, Vec<Scan>) {
     let mut scans = Vec::new();

@@ -9,20 +9,8 @@ use labeler::sensor::velodyne::{
     RETURN_STRONGEST,
 };
 
-fn real(rel: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/real")
-        .join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "skipping: {} not found (real data lives outside the repository)",
-            p.display()
-        );
-        None
-    }
-}
+mod common;
+use common::real;
 
 /// Packets of every VelodyneScan message: (bag message stamp, [(packet stamp ns, bytes)]).
 /// (packet stamp ns, 1206 bytes).

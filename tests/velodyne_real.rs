@@ -7,20 +7,8 @@ use labeler::sensor::velodyne::{
 };
 use pcap_parser::{LegacyPcapSlice, PcapBlockOwned};
 
-fn real(rel: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/real")
-        .join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "skipping: {} not found (real data lives outside the repository)",
-            p.display()
-        );
-        None
-    }
-}
+mod common;
+use common::real;
 
 /// UDP payloads of a classic pcap (Ethernet / IPv4 / UDP): (capture stamp ns, dst port, payload).
 fn udp_payloads(path: &PathBuf) -> Vec<(i64, u16, Vec<u8>)> {
