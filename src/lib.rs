@@ -10,6 +10,7 @@ pub mod config;
 pub mod dataset;
 pub mod error;
 pub mod eval;
+pub mod evidential;
 pub mod geo;
 pub mod grid;
 pub mod ground;
