@@ -529,7 +529,7 @@ pub struct ScanMotion {
 
 impl ScanMotion {
     /// The state `method` uses for the rotation [`start_ns`, `end_ns`] with base pose `base`
-    /// at its start; σ from the pose (no E–N covariance is carried yet).
+    /// at its start; σ and the E–N covariance from the pose.
     pub fn at_scan(
         trajectory: &crate::motion::Trajectory,
         method: crate::motion::Compensation,
@@ -545,7 +545,7 @@ impl ScanMotion {
             sigma: crate::label::PoseSigma {
                 var_east_m2: base.sigma_e_m.powi(2),
                 var_north_m2: base.sigma_n_m.powi(2),
-                cov_en_m2: 0.0,
+                cov_en_m2: base.cov_en_m2,
             },
         }
     }

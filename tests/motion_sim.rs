@@ -217,6 +217,7 @@ fn lidar_pose_in_map_composes_base_and_extrinsic() {
         yaw_rad: std::f64::consts::FRAC_PI_2,
         sigma_e_m: 0.0,
         sigma_n_m: 0.0,
+        cov_en_m2: 0.0,
         sigma_yaw_rad: 0.0,
     };
     let ext = motion::Extrinsics {

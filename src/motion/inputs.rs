@@ -31,6 +31,8 @@ pub struct Fix {
     /// East and north variances (ENU covariance indices 0 and 4), m².
     pub var_e_m2: f64,
     pub var_n_m2: f64,
+    /// East–north covariance (index 1), m²; 0 unless the covariance type is 3 (known).
+    pub cov_en_m2: f64,
     /// NavSatStatus status (0 fix, 1 SBAS, 2 GBAS/RTK).
     pub status: i8,
     /// Index of the message in the recording.
@@ -541,6 +543,8 @@ fn decode_fix(data: &[u8], msg_index: u64) -> Result<(Result<Fix, Reason>, Strin
         alt_m,
         var_e_m2: cov[0],
         var_n_m2: cov[4],
+        // Types 1 and 2 carry no off-diagonal term by definition (REP 145 / NavSatFix.msg).
+        cov_en_m2: if cov_type == 3 { cov[1] } else { 0.0 },
         status,
         msg_index,
     };
@@ -554,6 +558,11 @@ fn decode_fix(data: &[u8], msg_index: u64) -> Result<(Result<Fix, Reason>, Strin
         Err("covariance type 0 (unknown)".into())
     } else if !(cov[0].is_finite() && cov[4].is_finite() && cov[0] >= 0.0 && cov[4] >= 0.0) {
         Err("invalid covariance".into())
+    } else if !(f.cov_en_m2.is_finite() && f.cov_en_m2.powi(2) <= cov[0] * cov[4] * (1.0 + 1e-9)) {
+        Err(format!(
+            "covariance not positive semi-definite: cov_en {} m² with var_e {} and var_n {} m²",
+            f.cov_en_m2, cov[0], cov[4]
+        ))
     } else {
         Ok(f)
     };
@@ -687,4 +696,39 @@ fn decode_tf(data: &[u8]) -> Result<Vec<TfItem>, CdrError> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod fix_tests {
+    use super::*;
+
+    /// A NavSatFix with var_e 0.0625, var_n 0.04 and the given E–N term and covariance type.
+    fn fix_bytes(cov_en: f64, cov_type: u8) -> Vec<u8> {
+        let mut b =
+            crate::sim::msgs::nav_sat_fix(5, "gnss", 0, [48.0, 2.0, 100.0], [0.0625, 0.04, 1.0]);
+        let at = b
+            .windows(8)
+            .position(|w| w == 0.0625f64.to_le_bytes())
+            .expect("var_e in the message");
+        b[at + 8..at + 16].copy_from_slice(&cov_en.to_le_bytes());
+        b[at + 24..at + 32].copy_from_slice(&cov_en.to_le_bytes());
+        *b.last_mut().expect("type byte") = cov_type;
+        b
+    }
+
+    #[test]
+    fn east_north_covariance_is_read_only_when_known() {
+        let (f, _) = decode_fix(&fix_bytes(0.03, 3), 0).expect("cdr");
+        assert_eq!(f.expect("valid fix").cov_en_m2, 0.03);
+        // Type 2 (diagonal known): an off-diagonal value is not part of the contract.
+        let (f, _) = decode_fix(&fix_bytes(0.03, 2), 0).expect("cdr");
+        assert_eq!(f.expect("valid fix").cov_en_m2, 0.0);
+        // |cov_en| > σe·σn = 0.05 is no covariance: the fix is refused with the numbers.
+        let (f, _) = decode_fix(&fix_bytes(0.06, 3), 0).expect("cdr");
+        let e = f.expect_err("not PSD");
+        assert!(
+            e.contains("0.06") && e.contains("positive semi-definite"),
+            "{e}"
+        );
+    }
 }

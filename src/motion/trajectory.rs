@@ -25,6 +25,8 @@ pub struct VehiclePose {
     /// Reported GNSS standard deviations, interpolated, m.
     pub sigma_e_m: f64,
     pub sigma_n_m: f64,
+    /// East–north covariance of the fix, m² (0 when the receiver reports none).
+    pub cov_en_m2: f64,
     /// Reported heading standard deviation, rad.
     pub sigma_yaw_rad: f64,
 }
@@ -37,6 +39,7 @@ struct BaseSample {
     u_m: f64,
     sigma_e_m: f64,
     sigma_n_m: f64,
+    cov_en_m2: f64,
     /// Grid convergence: angle from true north to grid north at the fix, rad.
     conv_rad: f64,
 }
@@ -49,6 +52,17 @@ struct AttSample {
     /// Unwrapped.
     yaw_rad: f64,
     sigma_yaw_rad: f64,
+}
+
+/// The ENU covariance (var_e, var_n, cov_en) in axes turned counter-clockwise by `angle_rad`
+/// (R Σ Rᵀ): the fix reports true east/north, the map's grid axes differ by the convergence.
+fn rotate_cov(var_e: f64, var_n: f64, cov_en: f64, angle_rad: f64) -> (f64, f64, f64) {
+    let (s, c) = angle_rad.sin_cos();
+    (
+        c * c * var_e - 2.0 * s * c * cov_en + s * s * var_n,
+        s * s * var_e + 2.0 * s * c * cov_en + c * c * var_n,
+        s * c * (var_e - var_n) + (c * c - s * s) * cov_en,
+    )
 }
 
 /// Interpolable base_link trajectory plus the speed and yaw-rate series.
@@ -153,13 +167,15 @@ impl Trajectory {
             };
             let r = Iso3::from_rpy(roll, pitch, yaw_true - conv_rad, [0.0; 3]);
             let arm = r.rotate(lever);
+            let (var_e, var_n, cov_en) = rotate_cov(f.var_e_m2, f.var_n_m2, f.cov_en_m2, -conv_rad);
             t.base.push(BaseSample {
                 t_ns: f.stamp_ns,
                 e_m: e_m - arm[0],
                 n_m: n_m - arm[1],
                 u_m: f.alt_m - arm[2],
-                sigma_e_m: f.var_e_m2.sqrt(),
-                sigma_n_m: f.var_n_m2.sqrt(),
+                sigma_e_m: var_e.max(0.0).sqrt(),
+                sigma_n_m: var_n.max(0.0).sqrt(),
+                cov_en_m2: cov_en,
                 conv_rad,
             });
         }
@@ -210,6 +226,7 @@ impl Trajectory {
             yaw_rad: wrap_pi(yaw - lerp(p.conv_rad, q.conv_rad, w)),
             sigma_e_m: lerp(p.sigma_e_m, q.sigma_e_m, w),
             sigma_n_m: lerp(p.sigma_n_m, q.sigma_n_m, w),
+            cov_en_m2: lerp(p.cov_en_m2, q.cov_en_m2, w),
             sigma_yaw_rad: sigma_yaw,
         })
     }
@@ -272,6 +289,28 @@ mod tests {
         assert_eq!(bracket(f, 4, 15, 15), Some((1, 0.5)));
         assert_eq!(bracket(f, 4, 50, 15), None); // 20 → 100 is a gap
         assert_eq!(bracket(f, 4, 100, 15), Some((3, 0.0)));
+    }
+
+    #[test]
+    fn covariance_rotation_keeps_invariants_and_projects_like_the_vector() {
+        let (ve, vn, c) = (0.09, 0.04, 0.012);
+        let a = 0.37;
+        let (re, rn, rc) = rotate_cov(ve, vn, c, a);
+        assert!((re + rn - (ve + vn)).abs() < 1e-15, "trace");
+        assert!(
+            (re * rn - rc * rc - (ve * vn - c * c)).abs() < 1e-15,
+            "determinant"
+        );
+        // 90°: east becomes north.
+        let (qe, qn, qc) = rotate_cov(ve, vn, c, std::f64::consts::FRAC_PI_2);
+        assert!((qe - vn).abs() < 1e-15 && (qn - ve).abs() < 1e-15 && (qc + c).abs() < 1e-15);
+        // Variance along a unit direction u in the old axes equals that along R·u in the new.
+        let u = [0.6f64, 0.8];
+        let old = u[0] * u[0] * ve + 2.0 * u[0] * u[1] * c + u[1] * u[1] * vn;
+        let (s, k) = a.sin_cos();
+        let v = [k * u[0] - s * u[1], s * u[0] + k * u[1]];
+        let new = v[0] * v[0] * re + 2.0 * v[0] * v[1] * rc + v[1] * v[1] * rn;
+        assert!((old - new).abs() < 1e-15);
     }
 
     #[test]
