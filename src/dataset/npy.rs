@@ -32,22 +32,40 @@ pub enum NpyError {
         path: String,
         source: std::io::Error,
     },
-    #[error("{path}: not a float32 .npy array: {message}")]
-    Format { path: String, message: String },
+    #[error("{path}: not a {dtype} .npy array: {message}")]
+    Format {
+        path: String,
+        dtype: &'static str,
+        message: String,
+    },
 }
 
 /// Read a float32 `.npy` (any rank, C or Fortran order) as (shape, values in row-major order),
 /// e.g. a labelled range image H × W × C written by [`write_f32`], to rebuild the Parquet.
 pub fn read_npy_f32(path: &Path) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
+    read_npy(path, "float32")
+}
+
+/// Read a uint8 `.npy` (any rank) as (shape, values in row-major order), e.g. a ground-truth
+/// grid written by [`write_u8`].
+pub fn read_npy_u8(path: &Path) -> Result<(Vec<usize>, Vec<u8>), NpyError> {
+    read_npy(path, "uint8")
+}
+
+fn read_npy<T>(path: &Path, dtype: &'static str) -> Result<(Vec<usize>, Vec<T>), NpyError>
+where
+    T: ndarray_npy::ReadableElement + Copy,
+{
     use ndarray_npy::ReadNpyExt;
     let shown = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| NpyError::Io {
         path: shown.clone(),
         source,
     })?;
-    let array = ndarray::ArrayD::<f32>::read_npy(io::BufReader::new(file)).map_err(|e| {
+    let array = ndarray::ArrayD::<T>::read_npy(io::BufReader::new(file)).map_err(|e| {
         NpyError::Format {
             path: shown,
+            dtype,
             message: e.to_string(),
         }
     })?;

@@ -3,5 +3,6 @@
 //! and the grid metrics.
 
 pub mod mass;
+pub mod metrics;
 
 pub use mass::{combine, Mass};
