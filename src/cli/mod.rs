@@ -11,6 +11,7 @@ use crate::error::Outcome;
 pub mod config;
 pub mod decode;
 pub mod eval;
+pub mod eval_grids;
 pub mod grid;
 pub mod grids;
 pub mod ground;
@@ -56,6 +57,9 @@ pub enum Command {
     Grids(grids::GridsArgs),
     /// Label quality of a dataset built from simulated recordings, against simulator truth.
     Eval(eval::EvalArgs),
+    /// Estimated evidential road grids against ground-truth grids, scan by scan: Map-Score,
+    /// Overall Error, cross-correlation, precision / recall / F1 / IoU, CSV and plot.
+    EvalGrids(eval_grids::EvalGridsArgs),
     /// Show what a recording holds: topics, message types, counts, time span, and for Velodyne
     /// data the sensor model, return mode, RPM, packets per rotation, rotations and dropped packets.
     Inspect(inspect::InspectArgs),
@@ -113,6 +117,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Split(args) => split::run(args, &ctx),
         Command::Grids(args) => grids::run(args, &ctx),
         Command::Eval(args) => eval::run(args, &ctx),
+        Command::EvalGrids(args) => eval_grids::run(args, &ctx),
         Command::Inspect(args) => inspect::run(args, &ctx),
         Command::Decode(args) => decode::run(args, &ctx),
         Command::Map(cmd) => map::run(cmd, &ctx),
