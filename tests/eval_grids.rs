@@ -103,7 +103,11 @@ fn observed_points(t: &Truth, r: usize, c: usize) -> (f32, f32) {
     let y = (t.cols as f64 / 2.0 - c as f64 - 0.5) * 0.4;
     let d = x.hypot(y);
     let observed = (d < 12.0) as u8 as f32;
-    let points = if d < 8.0 && r % 2 == 0 { 3.0 } else { 0.0 };
+    let points = if d < 8.0 && r.is_multiple_of(2) {
+        3.0
+    } else {
+        0.0
+    };
     (observed, points)
 }
 
@@ -237,7 +241,10 @@ fn metrics_order_perfect_noisy_shifted_vacuous_grids_along_a_drive() {
                 road += (t.cells[k] == 1) as usize;
             }
         }
-        assert!(road > 0 && road < used, "the drive must see road and not road");
+        assert!(
+            road > 0 && road < used,
+            "the drive must see road and not road"
+        );
         let oe: f64 = row[4].parse().unwrap();
         assert!((oe - road as f64 / used as f64).abs() < 1e-6);
         assert_eq!(row[5], "NaN");
@@ -254,8 +261,14 @@ fn metrics_order_perfect_noisy_shifted_vacuous_grids_along_a_drive() {
         let (m, o, c) = (at(&ms), at(&oe), at(&cc));
         eprintln!("scan {s}: map-score {m:?} OE {o:?} CC {c:?}");
         assert!(m[0] > m[1] && m[1] > m[2] && m[2] > m[3], "map-score {m:?}");
-        assert!(o[0] < o[1] && o[1] < o[2] && o[2] < o[3], "overall error {o:?}");
-        assert!(c[0] > c[1] && c[1] > c[2] && c[3].is_nan(), "cross-correlation {c:?}");
+        assert!(
+            o[0] < o[1] && o[1] < o[2] && o[2] < o[3],
+            "overall error {o:?}"
+        );
+        assert!(
+            c[0] > c[1] && c[1] > c[2] && c[3].is_nan(),
+            "cross-correlation {c:?}"
+        );
     }
     assert_eq!(runs[0].summary["map_score"]["median"], 1.0);
     assert_eq!(runs[3].summary["cross_correlation"]["not_finite"], n);
@@ -356,7 +369,10 @@ fn errors_name_files_and_shapes_and_unmatched_scans_are_counted() {
     let out = run("dtype");
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("truth/000000.npy") && err.contains("float32"), "{err}");
+    assert!(
+        err.contains("truth/000000.npy") && err.contains("float32"),
+        "{err}"
+    );
 
     // A roadmap.csv without the file column names the column and the file.
     let dir = setup("header");
@@ -365,7 +381,10 @@ fn errors_name_files_and_shapes_and_unmatched_scans_are_counted() {
     let out = run("header");
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("roadmap.csv") && err.contains("\"file\""), "{err}");
+    assert!(
+        err.contains("roadmap.csv") && err.contains("\"file\""),
+        "{err}"
+    );
 
     // An estimated grid whose stamp has no truth grid: skipped, counted, exit code 3.
     let dir = setup("unmatched");
@@ -373,7 +392,13 @@ fn errors_name_files_and_shapes_and_unmatched_scans_are_counted() {
     csv.push_str("2,1,0,0,0,0,0,roadgrid/000001.npy\n");
     std::fs::write(dir.join("roadmap.csv"), csv).unwrap();
     let out = labeler(&d.dir)
-        .args(["--json", "eval-grids", "errors/unmatched", "--truth", "truth"])
+        .args([
+            "--json",
+            "eval-grids",
+            "errors/unmatched",
+            "--truth",
+            "truth",
+        ])
         .args(["--out", "errors/unmatched_out"])
         .output()
         .unwrap();

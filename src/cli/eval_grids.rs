@@ -301,10 +301,10 @@ pub fn run(args: EvalGridsArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .iter()
         .map(|(e, _)| (e.stamp_ns - t0) as f64 * 1e-9)
         .collect();
-    let label = args
-        .roadmap
-        .file_name()
-        .map_or_else(|| "estimate".to_string(), |n| n.to_string_lossy().into_owned());
+    let label = args.roadmap.file_name().map_or_else(
+        || "estimate".to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
     let img = metrics::render_plot(&x, &[(&label, &rows)], "time since first scan (s)")?;
     let png_path = out_dir.join("grid_metrics.png");
     crate::grid::write_png(&png_path, &img)
@@ -332,7 +332,11 @@ pub fn run(args: EvalGridsArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             "matched            {} scans ({} estimated without truth, {} truth without estimate)",
             summary.matched, unmatched_estimates, unmatched_truth
         );
-        println!("cells              {:?}", args.cells);
+        let used = match cells {
+            CellSelection::Observed => "observed (received a point since entering the grid)",
+            CellSelection::Scan => "scan (hit by this scan)",
+        };
+        println!("cells              {used}, do-not-care left out");
         println!("                   mean        median      (finite / NaN)");
         for (name, s) in [
             ("map_score", &summary.map_score),

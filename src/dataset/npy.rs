@@ -62,13 +62,12 @@ where
         path: shown.clone(),
         source,
     })?;
-    let array = ndarray::ArrayD::<T>::read_npy(io::BufReader::new(file)).map_err(|e| {
-        NpyError::Format {
+    let array =
+        ndarray::ArrayD::<T>::read_npy(io::BufReader::new(file)).map_err(|e| NpyError::Format {
             path: shown,
             dtype,
             message: e.to_string(),
-        }
-    })?;
+        })?;
     let shape = array.shape().to_vec();
     let values = if array.is_standard_layout() {
         array.into_raw_vec_and_offset().0

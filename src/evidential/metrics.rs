@@ -108,7 +108,11 @@ pub fn map_score(pl_road: &[f64], truth_road: &[bool]) -> f64 {
 
 /// Overall Error: mean |m(R) − 1_R|. NaN for no cells. Panics if the slices differ in length.
 pub fn overall_error(m_road: &[f64], truth_road: &[bool]) -> f64 {
-    assert_eq!(m_road.len(), truth_road.len(), "overall_error: slice lengths");
+    assert_eq!(
+        m_road.len(),
+        truth_road.len(),
+        "overall_error: slice lengths"
+    );
     mean(
         m_road
             .iter()
@@ -121,7 +125,11 @@ pub fn overall_error(m_road: &[f64], truth_road: &[bool]) -> f64 {
 /// population standard deviations. NaN when either is 0 or there are no cells. Panics if
 /// the slices differ in length.
 pub fn cross_correlation(pl_road: &[f64], truth_road: &[bool]) -> f64 {
-    assert_eq!(pl_road.len(), truth_road.len(), "cross_correlation: slice lengths");
+    assert_eq!(
+        pl_road.len(),
+        truth_road.len(),
+        "cross_correlation: slice lengths"
+    );
     let n = pl_road.len() as f64;
     if pl_road.is_empty() {
         return f64::NAN;
@@ -413,7 +421,12 @@ mod tests {
         let pl = [2.0 / 3.0, 0.25, 0.5];
         let y = [1.0, 0.0, 1.0];
         let (mp, my) = (17.0 / 36.0, 2.0 / 3.0);
-        let cov: f64 = pl.iter().zip(y).map(|(p, y)| (p - mp) * (y - my)).sum::<f64>() / 3.0;
+        let cov: f64 = pl
+            .iter()
+            .zip(y)
+            .map(|(p, y)| (p - mp) * (y - my))
+            .sum::<f64>()
+            / 3.0;
         let sp = (pl.iter().map(|p| (p - mp).powi(2)).sum::<f64>() / 3.0).sqrt();
         let sy = (y.iter().map(|y| (y - my).powi(2)).sum::<f64>() / 3.0).sqrt();
         // The paper's form: mean(Pl·1_R) − mean(Pl)·mean(1_R).
