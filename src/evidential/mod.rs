@@ -2,6 +2,12 @@
 //! Ω = {R, ¬R}, Dempster fusion, classifiers as mass sources, the evidential road-grid mapper
 //! and the grid metrics.
 
+pub mod features;
+pub mod fusion;
+pub mod glr;
 pub mod mass;
+pub mod source;
 
-pub use mass::{combine, Mass};
+pub use fusion::{fuse_commonality, fuse_pairwise, LogCommonality};
+pub use mass::{combine, m_lr, Mass};
+pub use source::{load_source, EvidentialError, MassSource};

@@ -1,0 +1,438 @@
+//! Per-pixel features of a range image for the GLR classifiers, in three disjoint groups that
+//! mirror RoadSeg-Cartesian, -Spherical and -Intensity (paper section 6): each group reads only
+//! its own decoder channels, so the three classifiers err in different places and their
+//! Dempster fusion has something to gain.
+//!
+//! Only the 9 decoder channels ([`crate::sensor::velodyne::CHANNELS`]) are read, so the same
+//! code serves labelled images (12 channels) and pipeline range images (9).
+//!
+//! Neighbours: rows r ± 1 in the same column (the lasers above and below) and columns c ± 1 in
+//! the same row, wrapping at 0/360°. An invalid or absent neighbour (no return, image edge)
+//! counts as a copy of the centre pixel, so its difference is 0 and it adds nothing to a
+//! window's spread; window statistics (3×3, 1×9) use only the valid pixels of the window.
+
+use serde::{Deserialize, Serialize};
+
+/// Channel indices in the decoder's order.
+const X: usize = 0;
+const Y: usize = 1;
+const Z: usize = 2;
+const INTENSITY: usize = 3;
+const RANGE: usize = 4;
+const AZIMUTH: usize = 5;
+const ELEVATION: usize = 6;
+const VALID: usize = 7;
+/// Channels the features need at least.
+pub const MIN_CHANNELS: usize = 9;
+
+/// Which feature group a classifier uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum FeatureSet {
+    /// x, y, z and local height structure (RoadSeg-Cartesian).
+    Cartesian,
+    /// range, azimuth, elevation and local range structure (RoadSeg-Spherical).
+    Spherical,
+    /// intensity, elevation and local intensity texture (RoadSeg-Intensity).
+    Intensity,
+}
+
+const CARTESIAN: [&str; 15] = [
+    "x_m",
+    "y_m",
+    "abs_y_m",
+    "z_m",
+    "z_sq_m2",
+    "ln_rho_m",
+    "dz_up_m",
+    "dz_down_m",
+    "dz_left_m",
+    "dz_right_m",
+    "max_abs_dz_m",
+    "z_std_3x3_m",
+    "z_above_column_min_m",
+    "ln1p_slope_up",
+    "ln1p_slope_down",
+];
+
+const SPHERICAL: [&str; 11] = [
+    "ln_range_m",
+    "sin_azimuth",
+    "cos_azimuth",
+    "elevation_deg",
+    "dlnr_up",
+    "dlnr_down",
+    "dlnr_left",
+    "dlnr_right",
+    "max_abs_dlnr",
+    "lnr_std_3x3",
+    "ln_range_over_column_max",
+];
+
+const INTENSITY_NAMES: [&str; 12] = [
+    "intensity",
+    "ln1p_intensity",
+    "elevation_deg",
+    "di_up",
+    "di_down",
+    "di_left",
+    "di_right",
+    "i_mean_3x3",
+    "i_std_3x3",
+    "i_mean_1x9",
+    "i_min_3x3",
+    "i_max_3x3",
+];
+
+impl FeatureSet {
+    pub const ALL: [FeatureSet; 3] = [
+        FeatureSet::Cartesian,
+        FeatureSet::Spherical,
+        FeatureSet::Intensity,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FeatureSet::Cartesian => "cartesian",
+            FeatureSet::Spherical => "spherical",
+            FeatureSet::Intensity => "intensity",
+        }
+    }
+
+    /// Feature names in the order of [`PixelFeatures::values`].
+    pub fn names(self) -> &'static [&'static str] {
+        match self {
+            FeatureSet::Cartesian => &CARTESIAN,
+            FeatureSet::Spherical => &SPHERICAL,
+            FeatureSet::Intensity => &INTENSITY_NAMES,
+        }
+    }
+
+    pub fn dim(self) -> usize {
+        self.names().len()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FeatureError {
+    #[error("range image has {found} channels, expected at least {expected}")]
+    Channels { expected: usize, found: usize },
+    #[error("range image has {found} values, expected {rows}×{cols}×{channels} = {expected}")]
+    Size {
+        rows: usize,
+        cols: usize,
+        channels: usize,
+        expected: usize,
+        found: usize,
+    },
+}
+
+/// Features of the valid pixels of one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PixelFeatures {
+    /// Features per pixel.
+    pub dim: usize,
+    /// Row-major pixel index (row·cols + col) of each feature row.
+    pub pixels: Vec<usize>,
+    /// pixels.len() × dim, row-major.
+    pub values: Vec<f64>,
+}
+
+struct View<'a> {
+    image: &'a [f32],
+    rows: usize,
+    cols: usize,
+    channels: usize,
+}
+
+impl View<'_> {
+    #[inline]
+    fn at(&self, r: usize, c: usize, ch: usize) -> f64 {
+        self.image[(r * self.cols + c) * self.channels + ch] as f64
+    }
+    #[inline]
+    fn valid(&self, r: usize, c: usize) -> bool {
+        self.image[(r * self.cols + c) * self.channels + VALID] > 0.0
+    }
+    /// Value of channel `ch` (through `f`) at (r + dr, c + dc), columns wrapping; None when off
+    /// the image or invalid.
+    #[inline]
+    fn neighbour(&self, r: usize, c: usize, dr: isize, dc: isize) -> Option<(usize, usize)> {
+        let rr = r as isize + dr;
+        if rr < 0 || rr >= self.rows as isize {
+            return None;
+        }
+        let cc = (c as isize + dc).rem_euclid(self.cols as isize) as usize;
+        let rr = rr as usize;
+        self.valid(rr, cc).then_some((rr, cc))
+    }
+    /// Difference centre − neighbour of `value`, 0 for an invalid neighbour.
+    #[inline]
+    fn diff(
+        &self,
+        r: usize,
+        c: usize,
+        dr: isize,
+        dc: isize,
+        value: &dyn Fn(usize, usize) -> f64,
+    ) -> f64 {
+        match self.neighbour(r, c, dr, dc) {
+            Some((rr, cc)) => value(r, c) - value(rr, cc),
+            None => 0.0,
+        }
+    }
+    /// (mean, std, min, max) of `value` over the valid pixels of a (2h+1)×(2w+1) window.
+    fn window(
+        &self,
+        r: usize,
+        c: usize,
+        h: isize,
+        w: isize,
+        value: &dyn Fn(usize, usize) -> f64,
+    ) -> (f64, f64, f64, f64) {
+        let (mut n, mut s, mut s2) = (0.0, 0.0, 0.0);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for dr in -h..=h {
+            for dc in -w..=w {
+                if let Some((rr, cc)) = self.neighbour(r, c, dr, dc) {
+                    let v = value(rr, cc);
+                    n += 1.0;
+                    s += v;
+                    s2 += v * v;
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+        }
+        // The centre is valid, so n ≥ 1.
+        let mean = s / n;
+        let var = (s2 / n - mean * mean).max(0.0);
+        (mean, var.sqrt(), lo, hi)
+    }
+}
+
+/// Features of every valid pixel of a row-major rows × cols × channels range image in the
+/// decoder's channel order (`channels` ≥ 9).
+pub fn compute(
+    set: FeatureSet,
+    image: &[f32],
+    rows: usize,
+    cols: usize,
+    channels: usize,
+) -> Result<PixelFeatures, FeatureError> {
+    if channels < MIN_CHANNELS {
+        return Err(FeatureError::Channels {
+            expected: MIN_CHANNELS,
+            found: channels,
+        });
+    }
+    let expected = rows * cols * channels;
+    if image.len() != expected {
+        return Err(FeatureError::Size {
+            rows,
+            cols,
+            channels,
+            expected,
+            found: image.len(),
+        });
+    }
+    let v = View {
+        image,
+        rows,
+        cols,
+        channels,
+    };
+    let dim = set.dim();
+    let mut pixels = Vec::new();
+    let mut values = Vec::new();
+    // Per-column extremes: the lowest return of a column is usually the ground next to the car,
+    // the farthest one bounds how far the ground is seen along that azimuth.
+    let mut col_min_z = vec![f64::INFINITY; cols];
+    let mut col_max_lnr = vec![f64::NEG_INFINITY; cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            if v.valid(r, c) {
+                col_min_z[c] = col_min_z[c].min(v.at(r, c, Z));
+                col_max_lnr[c] = col_max_lnr[c].max(v.at(r, c, RANGE).max(1e-3).ln());
+            }
+        }
+    }
+    let z = |r: usize, c: usize| v.at(r, c, Z);
+    let rho = |r: usize, c: usize| v.at(r, c, X).hypot(v.at(r, c, Y));
+    let lnr = |r: usize, c: usize| v.at(r, c, RANGE).max(1e-3).ln();
+    let inten = |r: usize, c: usize| v.at(r, c, INTENSITY);
+    for r in 0..rows {
+        for c in 0..cols {
+            if !v.valid(r, c) {
+                continue;
+            }
+            pixels.push(r * cols + c);
+            match set {
+                FeatureSet::Cartesian => {
+                    let (x, y, zc) = (v.at(r, c, X), v.at(r, c, Y), z(r, c));
+                    let d = [
+                        v.diff(r, c, -1, 0, &z),
+                        v.diff(r, c, 1, 0, &z),
+                        v.diff(r, c, 0, -1, &z),
+                        v.diff(r, c, 0, 1, &z),
+                    ];
+                    let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    let (_, z_std, _, _) = v.window(r, c, 1, 1, &z);
+                    // |Δz| / |Δρ| to the lasers above and below: ~0 on flat ground, large on
+                    // walls, curbs and vehicles; 5 cm floor keeps it finite.
+                    let slope = |dr: isize| match v.neighbour(r, c, dr, 0) {
+                        Some((rr, cc)) => ((zc - z(rr, cc)).abs()
+                            / ((rho(r, c) - rho(rr, cc)).abs() + 0.05))
+                            .ln_1p(),
+                        None => 0.0,
+                    };
+                    values.extend_from_slice(&[
+                        x,
+                        y,
+                        y.abs(),
+                        zc,
+                        zc * zc,
+                        rho(r, c).max(1e-3).ln(),
+                        d[0],
+                        d[1],
+                        d[2],
+                        d[3],
+                        max_abs,
+                        z_std,
+                        zc - col_min_z[c],
+                        slope(-1),
+                        slope(1),
+                    ]);
+                }
+                FeatureSet::Spherical => {
+                    let az = v.at(r, c, AZIMUTH).to_radians();
+                    let d = [
+                        v.diff(r, c, -1, 0, &lnr),
+                        v.diff(r, c, 1, 0, &lnr),
+                        v.diff(r, c, 0, -1, &lnr),
+                        v.diff(r, c, 0, 1, &lnr),
+                    ];
+                    let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    let (_, s, _, _) = v.window(r, c, 1, 1, &lnr);
+                    values.extend_from_slice(&[
+                        lnr(r, c),
+                        az.sin(),
+                        az.cos(),
+                        v.at(r, c, ELEVATION),
+                        d[0],
+                        d[1],
+                        d[2],
+                        d[3],
+                        max_abs,
+                        s,
+                        lnr(r, c) - col_max_lnr[c],
+                    ]);
+                }
+                FeatureSet::Intensity => {
+                    let i = inten(r, c);
+                    let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, &inten);
+                    let (m9, _, _, _) = v.window(r, c, 0, 4, &inten);
+                    values.extend_from_slice(&[
+                        i,
+                        i.max(0.0).ln_1p(),
+                        v.at(r, c, ELEVATION),
+                        v.diff(r, c, -1, 0, &inten),
+                        v.diff(r, c, 1, 0, &inten),
+                        v.diff(r, c, 0, -1, &inten),
+                        v.diff(r, c, 0, 1, &inten),
+                        m3,
+                        s3,
+                        m9,
+                        lo3,
+                        hi3,
+                    ]);
+                }
+            }
+        }
+    }
+    debug_assert_eq!(values.len(), pixels.len() * dim);
+    Ok(PixelFeatures {
+        dim,
+        pixels,
+        values,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 3×4 image: a flat plane z = −1.8 except one raised pixel; pixel (0, 3) invalid.
+    fn image() -> (Vec<f32>, usize, usize, usize) {
+        let (rows, cols, ch) = (3, 4, 9);
+        let mut img = vec![0f32; rows * cols * ch];
+        for r in 0..rows {
+            for c in 0..cols {
+                let p = &mut img[(r * cols + c) * ch..][..ch];
+                let x = 10.0 + 2.0 * (rows - r) as f32;
+                let y = c as f32;
+                let z = if (r, c) == (1, 1) { -1.5 } else { -1.8 };
+                p[..7].copy_from_slice(&[x, y, z, 10.0 + c as f32, x.hypot(y), 0.0, -10.0]);
+                p[VALID] = if (r, c) == (0, 3) { 0.0 } else { 1.0 };
+            }
+        }
+        (img, rows, cols, ch)
+    }
+
+    #[test]
+    fn features_follow_their_definitions_and_skip_invalid_pixels() {
+        let (img, rows, cols, ch) = image();
+        for set in FeatureSet::ALL {
+            let f = compute(set, &img, rows, cols, ch).unwrap();
+            assert_eq!(f.pixels.len(), 11, "{set:?}");
+            assert!(!f.pixels.contains(&3));
+            assert_eq!(f.values.len(), 11 * set.dim());
+            assert!(f.values.iter().all(|v| v.is_finite()));
+        }
+        let f = compute(FeatureSet::Cartesian, &img, rows, cols, ch).unwrap();
+        let row = |pix: usize| {
+            let i = f.pixels.iter().position(|&p| p == pix).unwrap();
+            &f.values[i * f.dim..][..f.dim]
+        };
+        let n = |name: &str| CARTESIAN.iter().position(|&s| s == name).unwrap();
+        // Raised pixel (1, 1) = index 5: 0.3 m above all its neighbours.
+        let p = row(5);
+        for k in [
+            "dz_up_m",
+            "dz_down_m",
+            "dz_left_m",
+            "dz_right_m",
+            "max_abs_dz_m",
+        ] {
+            assert!((p[n(k)] - 0.3).abs() < 1e-6, "{k}: {}", p[n(k)]);
+        }
+        assert!((p[n("z_above_column_min_m")] - 0.3).abs() < 1e-6);
+        // (0, 2) = index 2: right neighbour (0, 3) is invalid → 0; above is off the image → 0.
+        let p = row(2);
+        assert_eq!(p[n("dz_right_m")], 0.0);
+        assert_eq!(p[n("dz_up_m")], 0.0);
+        // Column wrap: (2, 0)'s left neighbour is (2, 3), same z → 0; its 3×3 holds (1, 1).
+        let p = row(8);
+        assert_eq!(p[n("dz_left_m")], 0.0);
+        assert!(p[n("z_std_3x3_m")] > 0.05);
+        let fi = compute(FeatureSet::Intensity, &img, rows, cols, ch).unwrap();
+        // (1, 1): intensity 11, left 10, right 12.
+        let i = fi.pixels.iter().position(|&p| p == 5).unwrap();
+        let p = &fi.values[i * fi.dim..][..fi.dim];
+        assert_eq!((p[0], p[5], p[6], p[7]), (11.0, 1.0, -1.0, 11.0));
+    }
+
+    #[test]
+    fn bad_shapes_are_errors() {
+        let (img, rows, cols, ch) = image();
+        assert!(matches!(
+            compute(FeatureSet::Spherical, &img, rows, cols, 8),
+            Err(FeatureError::Channels { .. })
+        ));
+        assert!(matches!(
+            compute(FeatureSet::Spherical, &img[1..], rows, cols, ch),
+            Err(FeatureError::Size { .. })
+        ));
+    }
+}

@@ -1,0 +1,75 @@
+//! Mass sources: anything that turns a decoder range image into one mass per pixel. The grid
+//! mapper only knows this trait and [`load_source`].
+
+use std::path::Path;
+
+use super::features;
+use super::glr::{GlrError, GlrModel};
+use super::mass::Mass;
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvidentialError {
+    #[error("{path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a JSON model: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: model kind {found:?}, expected one of: glr")]
+    UnknownKind { path: String, found: String },
+    #[error(transparent)]
+    Glr(#[from] GlrError),
+}
+
+pub trait MassSource: Send + Sync {
+    fn name(&self) -> &str;
+    /// One mass per pixel (row-major rows×cols) of a range image in the decoder's channel order
+    /// (sensor::velodyne::CHANNELS first; `channels` ≥ 9 per pixel); pixels with valid = 0 get
+    /// Mass::VACUOUS. An image of the wrong shape (fewer than 9 channels, or a length other
+    /// than rows·cols·channels) gives vacuous masses only, with a warning in the log.
+    fn masses(&self, image: &[f32], rows: usize, cols: usize, channels: usize) -> Vec<Mass>;
+}
+
+impl MassSource for GlrModel {
+    fn name(&self) -> &str {
+        self.features.name()
+    }
+
+    fn masses(&self, image: &[f32], rows: usize, cols: usize, channels: usize) -> Vec<Mass> {
+        let mut out = vec![Mass::VACUOUS; rows * cols];
+        let f = match features::compute(self.features, image, rows, cols, channels) {
+            Ok(f) => f,
+            Err(e) => {
+                log::warn!("{} classifier: {e}; all masses vacuous", self.name());
+                return out;
+            }
+        };
+        for (k, &pix) in f.pixels.iter().enumerate() {
+            out[pix] = self.mass(&f.values[k * f.dim..][..f.dim]).0;
+        }
+        out
+    }
+}
+
+/// Load a mass source from a model JSON file, dispatching on its "kind".
+pub fn load_source(path: &Path) -> Result<Box<dyn MassSource>, EvidentialError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| EvidentialError::Read {
+        path: shown.clone(),
+        source,
+    })?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| EvidentialError::Parse {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?;
+    match value.get("kind").and_then(|k| k.as_str()) {
+        Some("glr") => Ok(Box::new(GlrModel::from_json(&text, &shown)?)),
+        other => Err(EvidentialError::UnknownKind {
+            path: shown,
+            found: other.unwrap_or("(none)").to_string(),
+        }),
+    }
+}
