@@ -53,6 +53,8 @@ pub struct Config {
     pub vehicles: crate::motion::Vehicles,
     /// Dataset writers (Parquet, previews).
     pub writers: crate::dataset::writers_config::WritersConfig,
+    /// GLR point classifiers (`labeler classify`).
+    pub classify: crate::evidential::glr::ClassifyConfig,
 }
 
 impl Config {
@@ -112,6 +114,7 @@ impl Config {
             )));
         }
         self.writers.validate().map_err(invalid("writers"))?;
+        self.classify.validate().map_err(invalid("classify"))?;
         Ok(())
     }
 }

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use crate::config::Config;
 use crate::error::Outcome;
 
+pub mod classify;
 pub mod config;
 pub mod decode;
 pub mod eval;
@@ -72,6 +73,9 @@ pub enum Command {
     Simulate(simulate::SimulateArgs),
     /// Print the configuration in effect (or the built-in defaults) as TOML.
     Config(config::ConfigArgs),
+    /// GLR point classifiers as evidential mass sources: train, predict masses, evaluate fusions.
+    #[command(subcommand)]
+    Classify(classify::ClassifyCommand),
 }
 
 /// What every command gets besides its own arguments.
@@ -120,6 +124,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Ground(args) => ground::run(args, &ctx),
         Command::Simulate(args) => simulate::run(args, &ctx),
         Command::Config(args) => config::run(args, &ctx),
+        Command::Classify(cmd) => classify::run(cmd, &ctx),
     }
 }
 

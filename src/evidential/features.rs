@@ -37,7 +37,7 @@ pub enum FeatureSet {
     Intensity,
 }
 
-const CARTESIAN: [&str; 15] = [
+const CARTESIAN: [&str; 25] = [
     "x_m",
     "y_m",
     "abs_y_m",
@@ -53,13 +53,26 @@ const CARTESIAN: [&str; 15] = [
     "z_above_column_min_m",
     "ln1p_slope_up",
     "ln1p_slope_down",
+    "column_min_z_m",
+    "relu_z_above_min_0.05_m",
+    "relu_z_above_min_0.1_m",
+    "relu_z_above_min_0.2_m",
+    "relu_z_above_min_0.5_m",
+    "ln_z_std_3x3",
+    "ln_max_abs_dz",
+    "z_above_min_3x31_m",
+    "relu_z_above_min_3x31_0.05_m",
+    "relu_z_above_min_3x31_0.1_m",
 ];
 
-const SPHERICAL: [&str; 11] = [
+const SPHERICAL: [&str; 25] = [
     "ln_range_m",
     "sin_azimuth",
     "cos_azimuth",
     "elevation_deg",
+    "range_sin_elevation_m",
+    "range_sin_elevation_sq_m2",
+    "ln_range_cos_elevation_m",
     "dlnr_up",
     "dlnr_down",
     "dlnr_left",
@@ -67,12 +80,25 @@ const SPHERICAL: [&str; 11] = [
     "max_abs_dlnr",
     "lnr_std_3x3",
     "ln_range_over_column_max",
+    "flatness_up",
+    "flatness_down",
+    "relu_h_above_min_0.05_m",
+    "relu_h_above_min_0.1_m",
+    "relu_h_above_min_0.2_m",
+    "relu_h_above_min_0.5_m",
+    "ln_lnr_std_3x3",
+    "ln_max_abs_dlnr",
+    "h_above_min_3x31_m",
+    "relu_h_above_min_3x31_0.05_m",
+    "relu_h_above_min_3x31_0.1_m",
 ];
 
-const INTENSITY_NAMES: [&str; 12] = [
+const INTENSITY_NAMES: [&str; 31] = [
     "intensity",
     "ln1p_intensity",
     "elevation_deg",
+    "elevation_sq_deg2",
+    "elevation_cu_deg3",
     "di_up",
     "di_down",
     "di_left",
@@ -82,6 +108,23 @@ const INTENSITY_NAMES: [&str; 12] = [
     "i_mean_1x9",
     "i_min_3x3",
     "i_max_3x3",
+    "i_min_3x9",
+    "ln1p_i_min_3x9",
+    "i_mean_3x9",
+    "ln1p_i_mean_3x9",
+    "ln_contrast_3x3",
+    "ln_contrast_3x9",
+    "relu_intensity_10",
+    "relu_intensity_20",
+    "ln1p_intensity_x_elevation",
+    "ln_contrast_3x9_x_elevation",
+    "ln1p_i_min_3x9_x_elevation",
+    "ln1p_intensity_x_ln1p_i_min_3x9",
+    "bright_on_dark",
+    "bright_on_dark_below_horizon",
+    "ln1p_i_two_sided_min_1x9",
+    "ln_stripe_contrast_1x9",
+    "ln_stripe_contrast_x_elevation",
 ];
 
 impl FeatureSet {
@@ -250,11 +293,15 @@ pub fn compute(
     // the farthest one bounds how far the ground is seen along that azimuth.
     let mut col_min_z = vec![f64::INFINITY; cols];
     let mut col_max_lnr = vec![f64::NEG_INFINITY; cols];
+    // The same lowest point from the spherical channels: r·sin(elevation).
+    let mut col_min_h = vec![f64::INFINITY; cols];
     for r in 0..rows {
         for c in 0..cols {
             if v.valid(r, c) {
                 col_min_z[c] = col_min_z[c].min(v.at(r, c, Z));
                 col_max_lnr[c] = col_max_lnr[c].max(v.at(r, c, RANGE).max(1e-3).ln());
+                col_min_h[c] =
+                    col_min_h[c].min(v.at(r, c, RANGE) * v.at(r, c, ELEVATION).to_radians().sin());
             }
         }
     }
@@ -304,9 +351,34 @@ pub fn compute(
                         slope(-1),
                         slope(1),
                     ]);
+                    // Hinges of the height above the column's lowest return and logs of the
+                    // roughness: a linear model can then draw the narrow road band (asphalt
+                    // just above the lowest return, curbs and sidewalks a little higher).
+                    let above = zc - col_min_z[c];
+                    values.extend_from_slice(&[
+                        col_min_z[c],
+                        (above - 0.05).max(0.0),
+                        (above - 0.1).max(0.0),
+                        (above - 0.2).max(0.0),
+                        (above - 0.5).max(0.0),
+                        (z_std + 0.005).ln(),
+                        (max_abs + 0.005).ln(),
+                    ]);
+                    // Height above the lowest return within ±3° and the lasers above and below:
+                    // a local ground reference where the column minimum (near the car) is far
+                    // away or the terrain slopes; asphalt sits at it, curbs and sidewalks above.
+                    let (_, _, lo, _) = v.window(r, c, 1, 15, &z);
+                    let local = zc - lo;
+                    values.extend_from_slice(&[
+                        local,
+                        (local - 0.05).max(0.0),
+                        (local - 0.1).max(0.0),
+                    ]);
                 }
                 FeatureSet::Spherical => {
                     let az = v.at(r, c, AZIMUTH).to_radians();
+                    let el = v.at(r, c, ELEVATION).to_radians();
+                    let range = v.at(r, c, RANGE);
                     let d = [
                         v.diff(r, c, -1, 0, &lnr),
                         v.diff(r, c, 1, 0, &lnr),
@@ -315,11 +387,28 @@ pub fn compute(
                     ];
                     let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
                     let (_, s, _, _) = v.window(r, c, 1, 1, &lnr);
+                    // Vertical offset r·sin(e) of this return and of a ring neighbour, over
+                    // the range: the angle between the two returns seen from the lower one
+                    // (≈ 0 on flat ground, large on walls and vehicles).
+                    let vert = |rr: usize, cc: usize| {
+                        v.at(rr, cc, RANGE) * v.at(rr, cc, ELEVATION).to_radians().sin()
+                    };
+                    let flat = |dr: isize| match v.neighbour(r, c, dr, 0) {
+                        Some((rr, cc)) => ((vert(r, c) - vert(rr, cc))
+                            / (range - v.at(rr, cc, RANGE)).abs().max(0.05))
+                        .abs()
+                        .ln_1p(),
+                        None => 0.0,
+                    };
+                    let h = range * el.sin();
                     values.extend_from_slice(&[
                         lnr(r, c),
                         az.sin(),
                         az.cos(),
                         v.at(r, c, ELEVATION),
+                        h,
+                        h * h,
+                        (range * el.cos()).max(1e-3).ln(),
                         d[0],
                         d[1],
                         d[2],
@@ -327,16 +416,43 @@ pub fn compute(
                         max_abs,
                         s,
                         lnr(r, c) - col_max_lnr[c],
+                        flat(-1),
+                        flat(1),
+                    ]);
+                    let above = h - col_min_h[c];
+                    values.extend_from_slice(&[
+                        (above - 0.05).max(0.0),
+                        (above - 0.1).max(0.0),
+                        (above - 0.2).max(0.0),
+                        (above - 0.5).max(0.0),
+                        (s + 1e-4).ln(),
+                        (max_abs + 1e-4).ln(),
+                    ]);
+                    let (_, _, lo, _) = v.window(r, c, 1, 15, &vert);
+                    let local = h - lo;
+                    values.extend_from_slice(&[
+                        local,
+                        (local - 0.05).max(0.0),
+                        (local - 0.1).max(0.0),
                     ]);
                 }
                 FeatureSet::Intensity => {
                     let i = inten(r, c);
+                    let e = v.at(r, c, ELEVATION);
                     let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, &inten);
                     let (m9, _, _, _) = v.window(r, c, 0, 4, &inten);
+                    // Lane markings are bright spots on dark asphalt: the darkest return of a
+                    // wider window still says "asphalt" on a marking.
+                    let (m39, _, lo39, _) = v.window(r, c, 1, 4, &inten);
+                    let li = i.max(0.0).ln_1p();
+                    let llo39 = lo39.max(0.0).ln_1p();
+                    let bright_on_dark = (li - 16f64.ln()).max(0.0) * (7f64.ln() - llo39).max(0.0);
                     values.extend_from_slice(&[
                         i,
                         i.max(0.0).ln_1p(),
-                        v.at(r, c, ELEVATION),
+                        e,
+                        e * e,
+                        e * e * e,
                         v.diff(r, c, -1, 0, &inten),
                         v.diff(r, c, 1, 0, &inten),
                         v.diff(r, c, 0, -1, &inten),
@@ -346,7 +462,41 @@ pub fn compute(
                         m9,
                         lo3,
                         hi3,
+                        lo39,
+                        lo39.max(0.0).ln_1p(),
+                        m39,
+                        m39.max(0.0).ln_1p(),
+                        // Log contrast to the darkest neighbour: high on a marking (bright on
+                        // dark), ~0 inside a uniformly bright wall or vegetation.
+                        i.max(0.0).ln_1p() - lo3.max(0.0).ln_1p(),
+                        i.max(0.0).ln_1p() - lo39.max(0.0).ln_1p(),
+                        (i - 10.0).max(0.0),
+                        (i - 20.0).max(0.0),
+                        // Interactions: what an intensity means depends on the laser (the
+                        // elevation sets range and incidence on the ground) and on the dark
+                        // neighbourhood.
+                        li * e,
+                        (li - llo39) * e,
+                        llo39 * e,
+                        li * llo39,
+                        // Paint: a bright return (> 15) whose 3×9 neighbourhood reaches asphalt
+                        // darkness (< 6), seen by a laser below the horizon.
+                        bright_on_dark,
+                        bright_on_dark * (-e).max(0.0) / 10.0,
                     ]);
+                    // Stripe: darker on both sides along the ring (a marking on asphalt), unlike
+                    // an edge (curb or sidewalk next to asphalt) that is dark on one side only.
+                    // The brighter of the two sides' minima, capped by the centre; a side
+                    // without valid returns counts as the centre.
+                    let side = |sign: isize| {
+                        (1..=4isize)
+                            .filter_map(|k| v.neighbour(r, c, 0, sign * k))
+                            .map(|(rr, cc)| inten(rr, cc))
+                            .fold(i, f64::min)
+                    };
+                    let two_sided = side(-1).max(side(1)).min(i);
+                    let lts = two_sided.max(0.0).ln_1p();
+                    values.extend_from_slice(&[lts, li - lts, (li - lts) * e]);
                 }
             }
         }
@@ -420,7 +570,7 @@ mod tests {
         // (1, 1): intensity 11, left 10, right 12.
         let i = fi.pixels.iter().position(|&p| p == 5).unwrap();
         let p = &fi.values[i * fi.dim..][..fi.dim];
-        assert_eq!((p[0], p[5], p[6], p[7]), (11.0, 1.0, -1.0, 11.0));
+        assert_eq!((p[0], p[7], p[8], p[9]), (11.0, 1.0, -1.0, 11.0));
     }
 
     #[test]

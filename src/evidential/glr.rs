@@ -45,6 +45,48 @@ pub enum GlrError {
     BadValue { index: usize },
 }
 
+/// `[classify]` section: training of the GLR point classifiers (`labeler classify`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClassifyConfig {
+    /// L2 weight decay λ on β (standardised features; mean cross-entropy + λ/2·|β|²), ≥ 0.
+    /// Default 0.0001 (the paper's weight decay). `--l2` overrides.
+    pub l2: f64,
+    /// Most training points; larger training splits are subsampled evenly per scan, seeded.
+    /// Default 300000. `--max-points` overrides.
+    pub max_points: usize,
+    /// Seed of the subsampling. Default 0.
+    pub seed: u64,
+    /// Most Newton iterations, ≥ 1. Default 50.
+    pub max_iter: usize,
+}
+
+impl Default for ClassifyConfig {
+    fn default() -> Self {
+        ClassifyConfig {
+            l2: 1e-4,
+            max_points: 300_000,
+            seed: 0,
+            max_iter: 50,
+        }
+    }
+}
+
+impl ClassifyConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.l2.is_finite() && self.l2 >= 0.0) {
+            return Err(format!("l2 = {}, expected a finite value ≥ 0", self.l2));
+        }
+        if self.max_points == 0 {
+            return Err("max_points = 0, expected at least 1".into());
+        }
+        if self.max_iter == 0 {
+            return Err("max_iter = 0, expected at least 1".into());
+        }
+        Ok(())
+    }
+}
+
 /// Denœux (2019) optimal α (paper eq. best_a) from the feature means φ̄ over any set of scans:
 /// α_j = β0/d + (1/d) Σ_q β_q φ̄_q − β_j φ̄_j. It minimises Σ_i Σ_j (β_j φ_j(x_i) + α_j)² under
 /// Σ α_j = β0 (the means are all that problem depends on).
