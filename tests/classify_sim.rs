@@ -40,9 +40,9 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
             "--town",
             "roundabout",
             "--seed",
-            "3",
+            "7",
             "--duration",
-            "9s",
+            "15s",
             "--out",
             "recordings",
             "--maps",
@@ -59,16 +59,18 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     let run = ok_json(labeler(dir).args(["--json", "run", "--every", "3m"]));
     let scans = run["scans"].as_u64().unwrap();
     assert!(scans >= 15, "{run}");
-    // Small tiles so a 9 s drive has several validation scans, spatially apart from training.
+    // Small tiles so a 15 s drive has validation scans from several places, spatially apart
+    // from training; a single tile is one spot and says little about a classifier.
     let split = ok_json(labeler(dir).args([
         "--json",
         "split",
         "out/dataset",
         "--tile",
-        "15m",
+        "10m",
         "--val",
         "0.3",
     ]));
+    assert!(split["val_tiles"].as_u64().unwrap() >= 3, "{split}");
     eprintln!("{scans} scans, split {split}");
 
     let mut single_f1 = Vec::new();

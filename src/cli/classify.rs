@@ -513,6 +513,8 @@ pub struct FusionScore {
     pub mean_entropy_bits: f64,
 }
 
+// Pixels index every model's mass vector at once.
+#[allow(clippy::needless_range_loop)]
 fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let models = load_models(&a.models)?;
     let names = scan_names(&a.dataset, Some(&a.split))?;

@@ -346,7 +346,7 @@ pub fn fit_logistic(
 
 /// Mean and standard deviation of each column of `x` (n × d); a constant column gets std 1.
 pub fn column_stats(x: &[f64], d: usize) -> (Vec<f64>, Vec<f64>) {
-    let n = if d == 0 { 0 } else { x.len() / d };
+    let n = x.len().checked_div(d).unwrap_or(0);
     let mut mean = vec![0.0; d];
     let mut m2 = vec![0.0; d];
     for i in 0..n {
@@ -448,10 +448,14 @@ impl GlrModel {
 
     /// p_R = S(β0 + Σ β_j φ_j).
     pub fn probability(&self, raw: &[f64]) -> f64 {
-        let mut z = self.beta0;
-        for j in 0..self.dim() {
-            z += self.beta[j] * (raw[j] - self.mean[j]) / self.std[j];
-        }
+        let z = self.beta0
+            + raw
+                .iter()
+                .zip(&self.mean)
+                .zip(&self.std)
+                .zip(&self.beta)
+                .map(|(((x, m), s), b)| b * (x - m) / s)
+                .sum::<f64>();
         sigmoid(z)
     }
 
