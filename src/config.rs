@@ -53,6 +53,8 @@ pub struct Config {
     pub vehicles: crate::motion::Vehicles,
     /// Dataset writers (Parquet, previews).
     pub writers: crate::dataset::writers_config::WritersConfig,
+    /// Evidential road-grid mapper and its CAN odometry.
+    pub mapper: crate::evidential::mapper::MapperConfig,
 }
 
 impl Config {
@@ -112,6 +114,7 @@ impl Config {
             )));
         }
         self.writers.validate().map_err(invalid("writers"))?;
+        self.mapper.validate().map_err(invalid("mapper"))?;
         Ok(())
     }
 }

@@ -2,6 +2,8 @@
 //! Ω = {R, ¬R}, Dempster fusion, classifiers as mass sources, the evidential road-grid mapper
 //! and the grid metrics.
 
+pub mod mapper;
 pub mod mass;
+pub mod odometry;
 
 pub use mass::{combine, Mass};
