@@ -531,6 +531,20 @@ pub fn label_8connected(mask: &[u8], rows: usize, cols: usize, labels: &mut Vec<
 /// a shift by whole cells is exact); cells from outside the old grid are vacuous and
 /// unobserved. `points` is cleared (it belongs to the scan to come).
 pub fn reproject(prev: &RoadGrid, motion: EgoMotion, out: &mut RoadGrid) {
+    let mut residual = [0.0; 2];
+    reproject_tracked(prev, motion, &mut residual, out);
+}
+
+/// [`reproject`] for a grid whose content sits `residual_m` (sensor-frame metres, within half a
+/// cell) off its cell centres, updated to the rounding left by this step. Without it, nearest
+/// neighbour drops the fraction of a cell of every step: at 30 km/h (0.83 m = 4.15 cells a
+/// scan) the map would slip 3 cm a scan behind the world.
+pub fn reproject_tracked(
+    prev: &RoadGrid,
+    motion: EgoMotion,
+    residual_m: &mut [f64; 2],
+    out: &mut RoadGrid,
+) {
     let spec = prev.spec;
     if out.spec != spec || out.len() != prev.len() {
         *out = RoadGrid::vacuous(spec);
@@ -539,16 +553,28 @@ pub fn reproject(prev: &RoadGrid, motion: EgoMotion, out: &mut RoadGrid) {
     let res = spec.resolution_m;
     let half_l = 0.5 * spec.rows as f64 * res;
     let half_w = 0.5 * spec.cols as f64 * res;
+    let [ox, oy] = *residual_m;
+    // Rounding at the central cell c0: the old content at centre(j) + residual lands there
+    // off by e (old frame), i.e. Rᵀ·e in the new frame.
+    {
+        let [cx, cy] = spec.cell_centre_sensor(spec.rows / 2, spec.cols / 2);
+        let (px, py) = (motion.dx_m + c * cx - s * cy, motion.dy_m + s * cx + c * cy);
+        let (u, v) = ((half_l - (px - ox)) / res, (half_w - (py - oy)) / res);
+        let (ex, ey) = (
+            (half_l - (u.floor() + 0.5) * res) + ox - px,
+            (half_w - (v.floor() + 0.5) * res) + oy - py,
+        );
+        *residual_m = [c * ex + s * ey, -s * ex + c * ey];
+    }
     // In cell units of the old grid: u = (L/2 − x)/res (row), v = (W/2 − y)/res (column).
-    let step_x = s * res; // one column is −res along new y: old (x, y) += res·(sin, −cos)
-    let step_y = -c * res;
+    // One new column is −res along new y: old (x, y) += res·(sin, −cos).
+    let (du, dv) = (-s, c);
     for r in 0..spec.rows {
         let [x0, y0] = spec.cell_centre_sensor(r, 0);
-        let px = motion.dx_m + c * x0 - s * y0;
-        let py = motion.dy_m + s * x0 + c * y0;
+        let px = motion.dx_m + c * x0 - s * y0 - ox;
+        let py = motion.dy_m + s * x0 + c * y0 - oy;
         let mut u = (half_l - px) / res;
         let mut v = (half_w - py) / res;
-        let (du, dv) = (-step_x / res, -step_y / res);
         let base = r * spec.cols;
         for k in 0..spec.cols {
             let i = base + k;
@@ -647,6 +673,8 @@ pub struct Mapper {
     clusters: Vec<u32>,
     /// Scan cells touched last step (to reset the ScanGrid sparsely).
     last_touched: Vec<u32>,
+    /// Where the RoadGrid's content sits off its cell centres (see [`reproject_tracked`]).
+    residual_m: [f64; 2],
 }
 
 impl Mapper {
@@ -666,6 +694,7 @@ impl Mapper {
             dilated: vec![0; n],
             clusters: vec![0; n],
             last_touched: Vec::new(),
+            residual_m: [0.0; 2],
         }
     }
 
@@ -675,7 +704,7 @@ impl Mapper {
         let cfg = self.cfg;
         let spec = self.spec;
         // RoadGrid(t−1) in the new frame.
-        reproject(&self.road, motion, &mut self.spare);
+        reproject_tracked(&self.road, motion, &mut self.residual_m, &mut self.spare);
         std::mem::swap(&mut self.road, &mut self.spare);
 
         // ScanGrid(t): reset last scan's cells, histogram the new points.
@@ -1234,6 +1263,45 @@ mod tests {
             }
             assert!(mismatches <= 2, "{m:?}: {mismatches} cells differ");
         }
+    }
+
+    #[test]
+    fn tracked_reprojection_does_not_drift_over_many_fractional_steps() {
+        let spec = GridSpec {
+            rows: 400,
+            cols: 50,
+            resolution_m: 0.2,
+        };
+        let mut grid = RoadGrid::vacuous(spec);
+        let mark = 10 * spec.cols + 20; // centre (37.9, 0.9)
+        grid.road[mark] = 1.0;
+        grid.omega[mark] = 0.0;
+        let [mut x, y] = spec.cell_centre_sensor(10, 20);
+        let motion = EgoMotion {
+            dx_m: 0.83,
+            dy_m: 0.0,
+            dyaw_rad: 0.0,
+        };
+        let (mut plain, mut out) = (grid.clone(), RoadGrid::vacuous(spec));
+        let mut residual = [0.0; 2];
+        for _ in 0..60 {
+            reproject_tracked(&grid, motion, &mut residual, &mut out);
+            std::mem::swap(&mut grid, &mut out);
+            reproject(&plain, motion, &mut out);
+            std::mem::swap(&mut plain, &mut out);
+            x -= 0.83;
+        }
+        // The world point is now at x = 37.9 − 49.8 = −11.9 m.
+        let found = |g: &RoadGrid| {
+            let i = g.road.iter().position(|&r| r == 1.0).unwrap();
+            spec.cell_centre_sensor(i / spec.cols, i % spec.cols)
+        };
+        let [gx, gy] = found(&grid);
+        assert!((gx - x).abs() <= 0.1 + 1e-9 && (gy - y).abs() < 1e-9, "{gx} vs {x}");
+        assert!((residual[0] - (x - gx)).abs() < 1e-9, "{residual:?}");
+        // Plain nearest neighbour slips 3 cm a step: 1.8 m behind after 60 steps.
+        let [px, _] = found(&plain);
+        assert!((px - x - 1.8).abs() < 0.11, "{px} vs {x}");
     }
 
     #[test]
