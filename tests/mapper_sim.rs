@@ -30,9 +30,21 @@ const TRAFFIC_ADVANCE_S: f64 = 3.5;
 fn rot(q: [f64; 4]) -> [[f64; 3]; 3] {
     let [x, y, z, w] = q;
     [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ]
 }
 
@@ -82,7 +94,19 @@ fn vehicle_boxes(world: &sim::World, t_s: f64) -> Vec<BoxMap> {
         .prims(t_s, &world.scene)
         .iter()
         .filter_map(|p| match p.shape {
-            Shape::Box { c, cos, sin, hx, hy } => Some(BoxMap { c, cos, sin, hx, hy }),
+            Shape::Box {
+                c,
+                cos,
+                sin,
+                hx,
+                hy,
+            } => Some(BoxMap {
+                c,
+                cos,
+                sin,
+                hx,
+                hy,
+            }),
             _ => None,
         })
         .collect()
@@ -136,12 +160,25 @@ fn run(
         out.objects_total += report.objects.len();
         if std::env::var_os("MAPPER_SIM_DEBUG").is_some() && k == 30 {
             for o in &report.objects {
-                let inside: Vec<&GridPoint> = points.iter().filter(|p| {
-                    let (x, y) = (f64::from(p.x_m), f64::from(p.y_m));
-                    x >= o.min_x_m && x <= o.max_x_m && y >= o.min_y_m && y <= o.max_y_m
-                }).collect();
-                let zs: Vec<f32> = inside.iter().filter(|p| p.mass.not_road > 0.0).map(|p| p.z_m).collect();
-                eprintln!("object {:?}: {} pts, {} not-road, z of those {:?}", o, inside.len(), zs.len(), &zs[..zs.len().min(8)]);
+                let inside: Vec<&GridPoint> = points
+                    .iter()
+                    .filter(|p| {
+                        let (x, y) = (f64::from(p.x_m), f64::from(p.y_m));
+                        x >= o.min_x_m && x <= o.max_x_m && y >= o.min_y_m && y <= o.max_y_m
+                    })
+                    .collect();
+                let zs: Vec<f32> = inside
+                    .iter()
+                    .filter(|p| p.mass.not_road > 0.0)
+                    .map(|p| p.z_m)
+                    .collect();
+                eprintln!(
+                    "object {:?}: {} pts, {} not-road, z of those {:?}",
+                    o,
+                    inside.len(),
+                    zs.len(),
+                    &zs[..zs.len().min(8)]
+                );
             }
         }
         let t_s = ((row.start_ns + row.end_ns) / 2 - start_ns) as f64 * 1e-9;
@@ -164,11 +201,16 @@ fn run(
                 .count();
             if std::env::var_os("MAPPER_SIM_DEBUG").is_some() {
                 let q = to_lidar(row, [b.c[0], b.c[1], row.lidar_xyz_m[2]]);
-                eprintln!("scan {k}: vehicle at ({:.1}, {:.1}) in the sensor frame, {n} points", q[0], q[1]);
+                eprintln!(
+                    "scan {k}: vehicle at ({:.1}, {:.1}) in the sensor frame, {n} points",
+                    q[0], q[1]
+                );
             }
             // The box in the sensor frame; it must lie wholly inside the grid (a vehicle
             // entering over the edge stands on cells without road evidence yet).
-            let cs = b.corners().map(|c| to_lidar(row, [c[0], c[1], row.lidar_xyz_m[2]]));
+            let cs = b
+                .corners()
+                .map(|c| to_lidar(row, [c[0], c[1], row.lidar_xyz_m[2]]));
             let inside = cs
                 .iter()
                 .all(|c| labeler::evidential::mapper::cell_index(&spec, c[0], c[1]).is_some());
@@ -176,11 +218,16 @@ fn run(
                 continue;
             }
             out.truth_vehicles += 1;
-            let (x0, x1) = cs.iter().fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c[0]), a.1.max(c[0])));
-            let (y0, y1) = cs.iter().fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c[1]), a.1.max(c[1])));
-            let hit = report.objects.iter().any(|o| {
-                o.min_x_m <= x1 && o.max_x_m >= x0 && o.min_y_m <= y1 && o.max_y_m >= y0
-            });
+            let (x0, x1) = cs
+                .iter()
+                .fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c[0]), a.1.max(c[0])));
+            let (y0, y1) = cs
+                .iter()
+                .fold((f64::MAX, f64::MIN), |a, c| (a.0.min(c[1]), a.1.max(c[1])));
+            let hit = report
+                .objects
+                .iter()
+                .any(|o| o.min_x_m <= x1 && o.max_x_m >= x0 && o.min_y_m <= y1 && o.max_y_m >= y0);
             out.found += usize::from(hit);
         }
     }
@@ -219,7 +266,10 @@ fn lidar_to_map_xy(row: &truth::ScanTruthRow, p: [f64; 2]) -> [f64; 2] {
 fn moving_vehicles_are_clustered_and_the_road_they_cross_stays_road() {
     let cfg = SimConfig::default();
     assert!(cfg.moving_vehicles > 0);
-    assert_eq!(cfg.lidar_rpy_deg, [0.0; 3], "ego_motion assumes a yaw-aligned LiDAR");
+    assert_eq!(
+        cfg.lidar_rpy_deg, [0.0; 3],
+        "ego_motion assumes a yaw-aligned LiDAR"
+    );
     let mut world = sim::build_world("roundabout", SEED, &cfg).unwrap();
     // Advance the traffic 3.5 s along its paths so that a vehicle crosses the grid within a
     // short drive (the simulator and the truth below both read `world.traffic`).
@@ -255,8 +305,16 @@ fn moving_vehicles_are_clustered_and_the_road_they_cross_stays_road() {
 
     // Masses from truth: road → m(R) = 0.7, else m(¬R) = 0.7, m(Ω) = 0.3; 5 % flipped.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
-    let road = Mass { road: 0.7, not_road: 0.0, omega: 0.3 };
-    let not_road = Mass { road: 0.0, not_road: 0.7, omega: 0.3 };
+    let road = Mass {
+        road: 0.7,
+        not_road: 0.0,
+        omega: 0.3,
+    };
+    let not_road = Mass {
+        road: 0.0,
+        not_road: 0.7,
+        omega: 0.3,
+    };
     let mut flips = 0usize;
     let grid_scans: Vec<Vec<GridPoint>> = rows
         .iter()
@@ -286,14 +344,28 @@ fn moving_vehicles_are_clustered_and_the_road_they_cross_stays_road() {
     let lidar_xy = [cfg.lidar_xyz_m[0], cfg.lidar_xyz_m[1]];
 
     let paper = MapperConfig::default();
-    let o = run(&paper, &world, &rows, &grid_scans, summary.start_ns, lidar_xy);
+    let o = run(
+        &paper,
+        &world,
+        &rows,
+        &grid_scans,
+        summary.start_ns,
+        lidar_xy,
+    );
     // Naive accumulation for contrast: thresholds no conflict reaches.
     let naive_cfg = MapperConfig {
         obstacle_threshold: 0.999_999,
         displaced_threshold: 0.999_999,
         ..paper
     };
-    let naive = run(&naive_cfg, &world, &rows, &grid_scans, summary.start_ns, lidar_xy);
+    let naive = run(
+        &naive_cfg,
+        &world,
+        &rows,
+        &grid_scans,
+        summary.start_ns,
+        lidar_xy,
+    );
     let recall = o.found as f64 / o.truth_vehicles.max(1) as f64;
     let kept = o.crossed_road_kept as f64 / o.crossed_cells.max(1) as f64;
     let kept_naive = naive.crossed_road_kept as f64 / naive.crossed_cells.max(1) as f64;
@@ -312,10 +384,17 @@ fn moving_vehicles_are_clustered_and_the_road_they_cross_stays_road() {
         naive.crossed_cells,
         o.mean_step_ms
     );
-    assert!(o.truth_vehicles >= 5, "too few vehicle sightings to measure: {}", o.truth_vehicles);
+    assert!(
+        o.truth_vehicles >= 5,
+        "too few vehicle sightings to measure: {}",
+        o.truth_vehicles
+    );
     assert!(recall >= 0.9, "recall {recall}");
-    assert!(o.crossed_cells >= 50, "too few crossed cells: {}", o.crossed_cells);
+    assert!(
+        o.crossed_cells >= 50,
+        "too few crossed cells: {}",
+        o.crossed_cells
+    );
     assert!(kept >= 0.9, "crossed road kept {kept}");
     assert!(kept >= kept_naive);
 }
-

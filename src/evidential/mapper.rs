@@ -83,8 +83,7 @@ impl MapperConfig {
                 return Err(format!("{name} = {v}, expected a positive number"));
             }
         }
-        if !(self.z_min_m.is_finite() && self.z_max_m.is_finite() && self.z_min_m < self.z_max_m)
-        {
+        if !(self.z_min_m.is_finite() && self.z_max_m.is_finite() && self.z_min_m < self.z_max_m) {
             return Err(format!(
                 "z_min_m = {}, z_max_m = {}: expected finite metres with z_min_m < z_max_m",
                 self.z_min_m, self.z_max_m
@@ -93,7 +92,7 @@ impl MapperConfig {
         if !self.xi_m.is_finite() {
             return Err(format!("xi_m = {}, expected finite metres", self.xi_m));
         }
-        if self.max_filter_cells % 2 == 0 || self.max_filter_cells > 99 {
+        if self.max_filter_cells.is_multiple_of(2) || self.max_filter_cells > 99 {
             return Err(format!(
                 "max_filter_cells = {}, expected an odd number of cells, 1 to 99",
                 self.max_filter_cells
@@ -372,7 +371,7 @@ pub fn mass_from_log_commonalities(ln_q_road: f64, ln_q_not_road: f64, ln_q_omeg
     let r = (qr - qo).max(0.0);
     let n = (qn - qo).max(0.0);
     let s = r + n + qo;
-    if !(s > 0.0) {
+    if s.is_nan() || s <= 0.0 {
         return Mass::VACUOUS;
     }
     Mass {
@@ -433,7 +432,10 @@ pub fn max_filter(mask: &[u8], rows: usize, cols: usize, size: usize, out: &mut 
     }
     for r in 0..rows {
         if r + h < rows {
-            for (k, v) in count.iter_mut().zip(&tmp[(r + h) * cols..(r + h + 1) * cols]) {
+            for (k, v) in count
+                .iter_mut()
+                .zip(&tmp[(r + h) * cols..(r + h + 1) * cols])
+            {
                 *k += u32::from(*v);
             }
         }
@@ -756,7 +758,13 @@ impl Mapper {
 
         // Clusters of the dilated obstacle map.
         if report.obstacle_cells > 0 {
-            max_filter(&self.obs, spec.rows, spec.cols, cfg.max_filter_cells, &mut self.dilated);
+            max_filter(
+                &self.obs,
+                spec.rows,
+                spec.cols,
+                cfg.max_filter_cells,
+                &mut self.dilated,
+            );
             let n = label_8connected(&self.dilated, spec.rows, spec.cols, &mut self.clusters);
             report.objects = self.cluster_objects(n);
             report.cluster_cells = report.objects.iter().map(|o| o.cells as usize).sum();
@@ -1026,7 +1034,10 @@ mod tests {
                     (got.not_road, fold.not_road),
                     (got.omega, fold.omega),
                 ] {
-                    assert!(close(g, w, 1e-9), "cell {r},{c} ({n} pts): {got:?} vs {fold:?}");
+                    assert!(
+                        close(g, w, 1e-9),
+                        "cell {r},{c} ({n} pts): {got:?} vs {fold:?}"
+                    );
                 }
                 if n > 0 {
                     assert!((hist.z_sum_m[i] - z).abs() < 1e-9);
@@ -1071,17 +1082,42 @@ mod tests {
         // Points outside z, outside the grid, or invalid are counted, not used.
         hist.clear();
         let bad = [
-            GridPoint { z_m: 0.5, ..p(mass(0.5, 0.1)) },
-            GridPoint { z_m: -2.6, ..p(mass(0.5, 0.1)) },
-            GridPoint { x_m: 5.01, ..p(mass(0.5, 0.1)) }, // beyond the front edge, L/2 = 5 m
-            GridPoint { y_m: f32::NAN, ..p(mass(0.5, 0.1)) },
-            p(Mass { road: -0.1, not_road: 0.6, omega: 0.5 }),
-            GridPoint { x_m: 4.99, y_m: -7.49, ..p(mass(0.5, 0.1)) },
+            GridPoint {
+                z_m: 0.5,
+                ..p(mass(0.5, 0.1))
+            },
+            GridPoint {
+                z_m: -2.6,
+                ..p(mass(0.5, 0.1))
+            },
+            GridPoint {
+                x_m: 5.01,
+                ..p(mass(0.5, 0.1))
+            }, // beyond the front edge, L/2 = 5 m
+            GridPoint {
+                y_m: f32::NAN,
+                ..p(mass(0.5, 0.1))
+            },
+            p(Mass {
+                road: -0.1,
+                not_road: 0.6,
+                omega: 0.5,
+            }),
+            GridPoint {
+                x_m: 4.99,
+                y_m: -7.49,
+                ..p(mass(0.5, 0.1))
+            },
         ];
         let counts = hist.accumulate(&bad, -2.5, 0.0);
         assert_eq!(
             counts,
-            ProjectionCounts { used: 1, outside: 1, z_rejected: 2, invalid: 2 }
+            ProjectionCounts {
+                used: 1,
+                outside: 1,
+                z_rejected: 2,
+                invalid: 2
+            }
         );
         assert_eq!(hist.touched, vec![(spec.cols - 1) as u32]); // row 0, last column
     }
@@ -1099,7 +1135,10 @@ mod tests {
         assert!((o - a * 0.8 * 0.7).abs() < 1e-15);
         assert!((d - (1.0 - a) * 0.2 * 0.1).abs() < 1e-15);
         // Obstacle above the ξ plane: no discount, m_obs = 0.8·0.7 = 0.56, no displacement.
-        assert_eq!(conflict_masses(&prev, &cur, -1.0, 4.0, 1.5), (0.8 * 0.7, 0.0));
+        assert_eq!(
+            conflict_masses(&prev, &cur, -1.0, 4.0, 1.5),
+            (0.8 * 0.7, 0.0)
+        );
     }
 
     fn flood_fill(mask: &[u8], rows: usize, cols: usize) -> Vec<u32> {
@@ -1140,7 +1179,9 @@ mod tests {
             let rows = rng.random_range(1..40);
             let cols = rng.random_range(1..40);
             let p = rng.random_range(0.05..0.7);
-            let mask: Vec<u8> = (0..rows * cols).map(|_| u8::from(rng.random_bool(p))).collect();
+            let mask: Vec<u8> = (0..rows * cols)
+                .map(|_| u8::from(rng.random_bool(p)))
+                .collect();
             let n = label_8connected(&mask, rows, cols, &mut labels);
             let want = flood_fill(&mask, rows, cols);
             assert_eq!(labels, want, "trial {trial}: {rows}×{cols}");
@@ -1163,7 +1204,9 @@ mod tests {
             let rows = rng.random_range(1..30);
             let cols = rng.random_range(1..30);
             let size = [1, 3, 5, 7][rng.random_range(0..4)];
-            let mask: Vec<u8> = (0..rows * cols).map(|_| u8::from(rng.random_bool(0.03))).collect();
+            let mask: Vec<u8> = (0..rows * cols)
+                .map(|_| u8::from(rng.random_bool(0.03)))
+                .collect();
             max_filter(&mask, rows, cols, size, &mut out);
             let h = (size / 2) as i64;
             for r in 0..rows as i64 {
@@ -1174,7 +1217,11 @@ mod tests {
                             any |= mask[rr as usize * cols + cc as usize];
                         }
                     }
-                    assert_eq!(out[r as usize * cols + c as usize], any, "{size} at {r},{c}");
+                    assert_eq!(
+                        out[r as usize * cols + c as usize],
+                        any,
+                        "{size} at {r},{c}"
+                    );
                 }
             }
         }
@@ -1200,7 +1247,15 @@ mod tests {
         let prev = random_grid(spec, &mut rng);
         let mut out = RoadGrid::vacuous(spec);
         // Forward 3 cells (1.5 m) and left 2 cells (1 m): new cell (r, c) is old (r − 3, c − 2).
-        reproject(&prev, EgoMotion { dx_m: 1.5, dy_m: 1.0, dyaw_rad: 0.0 }, &mut out);
+        reproject(
+            &prev,
+            EgoMotion {
+                dx_m: 1.5,
+                dy_m: 1.0,
+                dyaw_rad: 0.0,
+            },
+            &mut out,
+        );
         for r in 0..spec.rows {
             for c in 0..spec.cols {
                 let i = r * spec.cols + c;
@@ -1209,7 +1264,12 @@ mod tests {
                     let j = (r - 3) * spec.cols + c - 2;
                     assert_eq!(
                         (out.road[i], out.not_road[i], out.omega[i], out.observed[i]),
-                        (prev.road[j], prev.not_road[j], prev.omega[j], prev.observed[j])
+                        (
+                            prev.road[j],
+                            prev.not_road[j],
+                            prev.omega[j],
+                            prev.observed[j]
+                        )
                     );
                 } else {
                     assert_eq!((out.road[i], out.omega[i], out.observed[i]), (0.0, 1.0, 0));
@@ -1297,7 +1357,10 @@ mod tests {
             spec.cell_centre_sensor(i / spec.cols, i % spec.cols)
         };
         let [gx, gy] = found(&grid);
-        assert!((gx - x).abs() <= 0.1 + 1e-9 && (gy - y).abs() < 1e-9, "{gx} vs {x}");
+        assert!(
+            (gx - x).abs() <= 0.1 + 1e-9 && (gy - y).abs() < 1e-9,
+            "{gx} vs {x}"
+        );
         assert!((residual[0] - (x - gx)).abs() < 1e-9, "{residual:?}");
         // Plain nearest neighbour slips 3 cm a step: 1.8 m behind after 60 steps.
         let [px, _] = found(&plain);
@@ -1321,7 +1384,12 @@ mod tests {
     }
 
     fn pt(x: f32, y: f32, z: f32, m: Mass) -> GridPoint {
-        GridPoint { x_m: x, y_m: y, z_m: z, mass: m }
+        GridPoint {
+            x_m: x,
+            y_m: y,
+            z_m: z,
+            mass: m,
+        }
     }
 
     #[test]
@@ -1342,14 +1410,18 @@ mod tests {
             .collect();
         // Scan 1: all road (two points per cell: m(R) = 1 − 0.3² = 0.91), nothing to detect.
         let r1 = mapper.step(&ground, EgoMotion::default());
-        assert_eq!((r1.points_used, r1.obstacle_cells, r1.objects.len()), (ground.len(), 0, 0));
+        assert_eq!(
+            (r1.points_used, r1.obstacle_cells, r1.objects.len()),
+            (ground.len(), 0, 0)
+        );
         let i = 26 * spec.cols + 24; // centre of the obstacle below, (4.7, 0.1)
         assert!((mapper.road_grid().road[i] - 0.91).abs() < 1e-6);
         assert_eq!(mapper.road_grid().observed[i], 1);
         // Scan 2: an obstacle on cells rows 24..29 × cols 22..27, 0.8 m above the ground: the
         // cells conflict (m_obs = 1·0.91·0.91 > 0.5), form one cluster after the 5 × 5 filter
         // (rows 22..=30, cols 20..=28), and the road under it keeps its previous mass.
-        let block = |k: usize| (24..29).contains(&(k / spec.cols)) && (22..27).contains(&(k % spec.cols));
+        let block =
+            |k: usize| (24..29).contains(&(k / spec.cols)) && (22..27).contains(&(k % spec.cols));
         let obstacle = mass(0.0, 0.7);
         let mut scan2 = Vec::new();
         for k in 0..spec.rows * spec.cols {
@@ -1366,11 +1438,20 @@ mod tests {
         assert_eq!(r2.objects.len(), 1);
         let o = &r2.objects[0];
         assert_eq!((o.id, o.cells), (1, 81)); // 5 × 5 dilated by ±2 cells
-        // Edges: x = 10 − 0.2·22 = 5.6 down to 10 − 0.2·31 = 3.8; y = 5 − 0.2·20 = 1.0 to −0.8.
-        assert!((o.max_x_m - 5.6).abs() < 1e-9 && (o.min_x_m - 3.8).abs() < 1e-9, "{o:?}");
-        assert!((o.max_y_m - 1.0).abs() < 1e-9 && (o.min_y_m + 0.8).abs() < 1e-9, "{o:?}");
+                                              // Edges: x = 10 − 0.2·22 = 5.6 down to 10 − 0.2·31 = 3.8; y = 5 − 0.2·20 = 1.0 to −0.8.
+        assert!(
+            (o.max_x_m - 5.6).abs() < 1e-9 && (o.min_x_m - 3.8).abs() < 1e-9,
+            "{o:?}"
+        );
+        assert!(
+            (o.max_y_m - 1.0).abs() < 1e-9 && (o.min_y_m + 0.8).abs() < 1e-9,
+            "{o:?}"
+        );
         assert!((o.centroid_x_m - 4.7).abs() < 1e-9 && (o.centroid_y_m - 0.1).abs() < 1e-9);
-        assert!((o.mean_m_obs - 25.0 * 0.91 * 0.91 / 81.0).abs() < 1e-5, "{o:?}");
+        assert!(
+            (o.mean_m_obs - 25.0 * 0.91 * 0.91 / 81.0).abs() < 1e-5,
+            "{o:?}"
+        );
         assert!((r2.conflict_mean).abs() < 1e-12); // road on road elsewhere
         let g = mapper.road_grid();
         let m = g.mass(i);
@@ -1412,7 +1493,10 @@ mod tests {
         assert_eq!(r.objects.len(), 0);
         let after = mapper.road_grid().mass(i);
         // Reset to vacuous, then fused with this scan only.
-        assert!((after.road - 0.91).abs() < 1e-6 && after.not_road == 0.0, "{after:?}");
+        assert!(
+            (after.road - 0.91).abs() < 1e-6 && after.not_road == 0.0,
+            "{after:?}"
+        );
     }
 
     #[test]
@@ -1433,7 +1517,11 @@ mod tests {
         mapper.step(&road, EgoMotion::default());
         let obst: Vec<GridPoint> = road
             .iter()
-            .map(|p| GridPoint { z_m: -1.0, mass: mass(0.0, 0.9), ..*p })
+            .map(|p| GridPoint {
+                z_m: -1.0,
+                mass: mass(0.0, 0.9),
+                ..*p
+            })
             .collect();
         let r = mapper.step(&obst, EgoMotion::default());
         assert_eq!(r.obstacle_cells, 3);
@@ -1459,11 +1547,23 @@ mod tests {
             }
         );
         for bad in [
-            MapperConfig { max_filter_cells: 4, ..c },
+            MapperConfig {
+                max_filter_cells: 4,
+                ..c
+            },
             MapperConfig { z_min_m: 0.0, ..c },
-            MapperConfig { obstacle_threshold: 1.0, ..c },
-            MapperConfig { min_cluster_cells: 0, ..c },
-            MapperConfig { resolution_m: 0.0, ..c },
+            MapperConfig {
+                obstacle_threshold: 1.0,
+                ..c
+            },
+            MapperConfig {
+                min_cluster_cells: 0,
+                ..c
+            },
+            MapperConfig {
+                resolution_m: 0.0,
+                ..c
+            },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }
@@ -1482,7 +1582,13 @@ mod tests {
         let i = 7 * spec.cols + 11;
         assert_eq!(
             &values[i * 5..i * 5 + 5],
-            &[g.road[i], g.not_road[i], g.omega[i], 3.0, f32::from(g.observed[i])]
+            &[
+                g.road[i],
+                g.not_road[i],
+                g.omega[i],
+                3.0,
+                f32::from(g.observed[i])
+            ]
         );
         let mut clusters = vec![0u32; g.len()];
         clusters[i] = 2;

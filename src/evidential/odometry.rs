@@ -45,7 +45,10 @@ impl OdometryConfig {
             ("accel_sigma_mps2", self.accel_sigma_mps2),
             ("yaw_accel_sigma_rps2", self.yaw_accel_sigma_rps2),
             ("initial_speed_sigma_mps", self.initial_speed_sigma_mps),
-            ("initial_yaw_rate_sigma_rps", self.initial_yaw_rate_sigma_rps),
+            (
+                "initial_yaw_rate_sigma_rps",
+                self.initial_yaw_rate_sigma_rps,
+            ),
             ("speed_sigma_mps", self.speed_sigma_mps),
             ("yaw_rate_sigma_rps", self.yaw_rate_sigma_rps),
         ] {
@@ -119,6 +122,16 @@ pub fn ctrv_jacobian(s: &CtrvState, dt_s: f64) -> Mat5 {
     f
 }
 
+/// a·b.
+fn mul(a: &Mat5, b: &Mat5) -> Mat5 {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..5).map(|k| a[i][k] * b[k][j]).sum()))
+}
+
+/// a·bᵀ.
+fn mul_bt(a: &Mat5, b: &Mat5) -> Mat5 {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..5).map(|k| a[i][k] * b[j][k]).sum()))
+}
+
 fn identity() -> Mat5 {
     let mut m = [[0.0; 5]; 5];
     for (i, row) in m.iter_mut().enumerate() {
@@ -175,18 +188,7 @@ impl CtrvEkf {
         let f = ctrv_jacobian(&self.state, dt_s);
         let (s, c) = self.state[2].sin_cos();
         self.state = ctrv_step(&self.state, dt_s);
-        let mut fp = [[0.0; 5]; 5];
-        for i in 0..5 {
-            for j in 0..5 {
-                fp[i][j] = (0..5).map(|k| f[i][k] * self.cov[k][j]).sum();
-            }
-        }
-        let mut p = [[0.0; 5]; 5];
-        for i in 0..5 {
-            for j in 0..5 {
-                p[i][j] = (0..5).map(|k| fp[i][k] * f[j][k]).sum();
-            }
-        }
+        let mut p = mul_bt(&mul(&f, &self.cov), &f);
         let h = 0.5 * dt_s * dt_s;
         let ga = [h * c, h * s, 0.0, dt_s, 0.0];
         let gw = [0.0, 0.0, h, 0.0, dt_s];
@@ -226,18 +228,13 @@ impl CtrvEkf {
         for (i, row) in a.iter_mut().enumerate() {
             row[k] -= gain[i];
         }
-        let mut ap = [[0.0; 5]; 5];
-        for i in 0..5 {
-            for j in 0..5 {
-                ap[i][j] = (0..5).map(|m| a[i][m] * self.cov[m][j]).sum();
+        let mut p = mul_bt(&mul(&a, &self.cov), &a);
+        for (i, row) in p.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x += gain[i] * var * gain[j];
             }
         }
-        for i in 0..5 {
-            for j in 0..5 {
-                self.cov[i][j] =
-                    (0..5).map(|m| ap[i][m] * a[j][m]).sum::<f64>() + gain[i] * var * gain[j];
-            }
-        }
+        self.cov = p;
     }
 
     /// Base_link pose `[x_m, y_m, yaw_rad]` in the odometry frame.
@@ -360,19 +357,32 @@ mod tests {
         for _ in 0..500 {
             ekf.predict(0.01);
             let nw: f64 = rng.sample(normal);
-            ekf.update_yaw_rate(w + cfg.yaw_rate_sigma_rps * nw, cfg.yaw_rate_sigma_rps.powi(2));
+            ekf.update_yaw_rate(
+                w + cfg.yaw_rate_sigma_rps * nw,
+                cfg.yaw_rate_sigma_rps.powi(2),
+            );
             let nv: f64 = rng.sample(normal);
             ekf.update_speed(v + cfg.speed_sigma_mps * nv, cfg.speed_sigma_mps.powi(2));
         }
         let s = ekf.state();
         let p = ekf.covariance();
         // Within 4 σ of the filter's own uncertainty, which is below the prior's.
-        assert!((s[3] - v).abs() < 4.0 * p[3][3].sqrt() && p[3][3].sqrt() < 0.1, "v {} P {}", s[3], p[3][3]);
-        assert!((s[4] - w).abs() < 4.0 * p[4][4].sqrt() && p[4][4].sqrt() < 0.01, "w {} P {}", s[4], p[4][4]);
-        for i in 0..5 {
-            assert!(p[i][i] >= 0.0);
-            for j in 0..5 {
-                assert!((p[i][j] - p[j][i]).abs() < 1e-9 * (1.0 + p[i][j].abs()));
+        assert!(
+            (s[3] - v).abs() < 4.0 * p[3][3].sqrt() && p[3][3].sqrt() < 0.1,
+            "v {} P {}",
+            s[3],
+            p[3][3]
+        );
+        assert!(
+            (s[4] - w).abs() < 4.0 * p[4][4].sqrt() && p[4][4].sqrt() < 0.01,
+            "w {} P {}",
+            s[4],
+            p[4][4]
+        );
+        for (i, row) in p.iter().enumerate() {
+            assert!(row[i] >= 0.0);
+            for (j, x) in row.iter().enumerate() {
+                assert!((x - p[j][i]).abs() < 1e-9 * (1.0 + x.abs()));
             }
         }
         // Bad readings and steps are ignored, not fused.
@@ -406,10 +416,7 @@ mod tests {
             };
             let q = [rng.random_range(-40.0..40.0), rng.random_range(-25.0..25.0)];
             let (s, c) = m.dyaw_rad.sin_cos();
-            let q_prev = [
-                m.dx_m + c * q[0] - s * q[1],
-                m.dy_m + s * q[0] + c * q[1],
-            ];
+            let q_prev = [m.dx_m + c * q[0] - s * q[1], m.dy_m + s * q[0] + c * q[1]];
             let (a, b) = (world(cur, q), world(prev, q_prev));
             assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
         }
