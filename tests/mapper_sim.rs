@@ -158,29 +158,6 @@ fn run(
         let report = mapper.step(points, motion);
         elapsed += t0.elapsed().as_secs_f64();
         out.objects_total += report.objects.len();
-        if std::env::var_os("MAPPER_SIM_DEBUG").is_some() && k == 30 {
-            for o in &report.objects {
-                let inside: Vec<&GridPoint> = points
-                    .iter()
-                    .filter(|p| {
-                        let (x, y) = (f64::from(p.x_m), f64::from(p.y_m));
-                        x >= o.min_x_m && x <= o.max_x_m && y >= o.min_y_m && y <= o.max_y_m
-                    })
-                    .collect();
-                let zs: Vec<f32> = inside
-                    .iter()
-                    .filter(|p| p.mass.not_road > 0.0)
-                    .map(|p| p.z_m)
-                    .collect();
-                eprintln!(
-                    "object {:?}: {} pts, {} not-road, z of those {:?}",
-                    o,
-                    inside.len(),
-                    zs.len(),
-                    &zs[..zs.len().min(8)]
-                );
-            }
-        }
         let t_s = ((row.start_ns + row.end_ns) / 2 - start_ns) as f64 * 1e-9;
         let boxes = vehicle_boxes(world, t_s);
         footprints.extend(boxes.iter().copied());
@@ -372,7 +349,7 @@ fn moving_vehicles_are_clustered_and_the_road_they_cross_stays_road() {
     eprintln!(
         "{} scans, {} points ({flips} flipped); mapper: {} objects reported, vehicle recall {}/{} = {recall:.3}; \
          crossed road cells with m(R) > m(¬R): {}/{} = {kept:.3} (naive accumulation: {}/{} = {kept_naive:.3}); \
-         mean step {:.1} ms (debug build)",
+         mean step {:.1} ms (debug build); {:.1} objects a scan",
         rows.len(),
         n_points,
         o.objects_total,
@@ -382,7 +359,8 @@ fn moving_vehicles_are_clustered_and_the_road_they_cross_stays_road() {
         o.crossed_cells,
         naive.crossed_road_kept,
         naive.crossed_cells,
-        o.mean_step_ms
+        o.mean_step_ms,
+        o.objects_total as f64 / rows.len() as f64
     );
     assert!(
         o.truth_vehicles >= 5,

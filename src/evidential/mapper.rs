@@ -533,20 +533,6 @@ pub fn label_8connected(mask: &[u8], rows: usize, cols: usize, labels: &mut Vec<
 /// a shift by whole cells is exact); cells from outside the old grid are vacuous and
 /// unobserved. `points` is cleared (it belongs to the scan to come).
 pub fn reproject(prev: &RoadGrid, motion: EgoMotion, out: &mut RoadGrid) {
-    let mut residual = [0.0; 2];
-    reproject_tracked(prev, motion, &mut residual, out);
-}
-
-/// [`reproject`] for a grid whose content sits `residual_m` (sensor-frame metres, within half a
-/// cell) off its cell centres, updated to the rounding left by this step. Without it, nearest
-/// neighbour drops the fraction of a cell of every step: at 30 km/h (0.83 m = 4.15 cells a
-/// scan) the map would slip 3 cm a scan behind the world.
-pub fn reproject_tracked(
-    prev: &RoadGrid,
-    motion: EgoMotion,
-    residual_m: &mut [f64; 2],
-    out: &mut RoadGrid,
-) {
     let spec = prev.spec;
     if out.spec != spec || out.len() != prev.len() {
         *out = RoadGrid::vacuous(spec);
@@ -555,26 +541,13 @@ pub fn reproject_tracked(
     let res = spec.resolution_m;
     let half_l = 0.5 * spec.rows as f64 * res;
     let half_w = 0.5 * spec.cols as f64 * res;
-    let [ox, oy] = *residual_m;
-    // Rounding at the central cell c0: the old content at centre(j) + residual lands there
-    // off by e (old frame), i.e. Rᵀ·e in the new frame.
-    {
-        let [cx, cy] = spec.cell_centre_sensor(spec.rows / 2, spec.cols / 2);
-        let (px, py) = (motion.dx_m + c * cx - s * cy, motion.dy_m + s * cx + c * cy);
-        let (u, v) = ((half_l - (px - ox)) / res, (half_w - (py - oy)) / res);
-        let (ex, ey) = (
-            (half_l - (u.floor() + 0.5) * res) + ox - px,
-            (half_w - (v.floor() + 0.5) * res) + oy - py,
-        );
-        *residual_m = [c * ex + s * ey, -s * ex + c * ey];
-    }
     // In cell units of the old grid: u = (L/2 − x)/res (row), v = (W/2 − y)/res (column).
     // One new column is −res along new y: old (x, y) += res·(sin, −cos).
     let (du, dv) = (-s, c);
     for r in 0..spec.rows {
         let [x0, y0] = spec.cell_centre_sensor(r, 0);
-        let px = motion.dx_m + c * x0 - s * y0 - ox;
-        let py = motion.dy_m + s * x0 + c * y0 - oy;
+        let px = motion.dx_m + c * x0 - s * y0;
+        let py = motion.dy_m + s * x0 + c * y0;
         let mut u = (half_l - px) / res;
         let mut v = (half_w - py) / res;
         let base = r * spec.cols;
@@ -595,6 +568,96 @@ pub fn reproject_tracked(
             out.points[i] = 0;
             u += du;
             v += dv;
+        }
+    }
+}
+
+/// [`reproject`] for a grid whose cell contents sit `prev_offset_m[i]` (sensor-frame metres)
+/// off their cell centres: each new cell takes, among the old cell holding its moved centre
+/// and that cell's 8 neighbours, the content nearest to it, and `out_offset_m` records where
+/// that content now sits. Plain nearest neighbour drops a fraction of a cell at every step
+/// (at 30 km/h, 0.83 m = 4.15 cells a scan, the map slips 3 cm a scan behind the world, and
+/// in turns the far cells slip sideways); with the offsets the error stays within about half
+/// a cell however long the drive.
+pub fn reproject_tracked(
+    prev: &RoadGrid,
+    prev_offset_m: &[[f32; 2]],
+    motion: EgoMotion,
+    out: &mut RoadGrid,
+    out_offset_m: &mut Vec<[f32; 2]>,
+) {
+    let spec = prev.spec;
+    let n = prev.len();
+    if out.spec != spec || out.len() != n {
+        *out = RoadGrid::vacuous(spec);
+    }
+    out_offset_m.clear();
+    out_offset_m.resize(n, [0.0; 2]);
+    let (s, c) = motion.dyaw_rad.sin_cos();
+    let res = spec.resolution_m;
+    let half_l = 0.5 * spec.rows as f64 * res;
+    let half_w = 0.5 * spec.cols as f64 * res;
+    let (rows, cols) = (spec.rows as i64, spec.cols as i64);
+    let offset = |j: usize| prev_offset_m.get(j).copied().unwrap_or([0.0; 2]);
+    for r in 0..spec.rows {
+        for k in 0..spec.cols {
+            let i = r * spec.cols + k;
+            let [x, y] = spec.cell_centre_sensor(r, k);
+            let (px, py) = (motion.dx_m + c * x - s * y, motion.dy_m + s * x + c * y);
+            let (u, v) = ((half_l - px) / res, (half_w - py) / res);
+            let (ur, vc) = (u.floor() as i64, v.floor() as i64);
+            // The holding cell's content if it lies within half a cell of here (most cells),
+            // else the nearest content among the 3 × 3 cells around it.
+            let mut best: Option<(usize, f64, f64)> = None;
+            let mut best_d2 = f64::INFINITY;
+            if ur >= 0 && vc >= 0 && ur < rows && vc < cols {
+                let j = (ur * cols + vc) as usize;
+                let [ox, oy] = offset(j);
+                let ex = half_l - (ur as f64 + 0.5) * res + f64::from(ox) - px;
+                let ey = half_w - (vc as f64 + 0.5) * res + f64::from(oy) - py;
+                if ex.abs() <= 0.5 * res && ey.abs() <= 0.5 * res {
+                    best = Some((j, ex, ey));
+                    best_d2 = 0.0;
+                }
+            }
+            for dr in -1..=1i64 {
+                if best_d2 == 0.0 {
+                    break;
+                }
+                for dc in -1..=1i64 {
+                    let (rr, cc) = (ur + dr, vc + dc);
+                    if rr < 0 || cc < 0 || rr >= rows || cc >= cols {
+                        continue;
+                    }
+                    let j = (rr * cols + cc) as usize;
+                    let [ox, oy] = offset(j);
+                    let qx = half_l - (rr as f64 + 0.5) * res + f64::from(ox);
+                    let qy = half_w - (cc as f64 + 0.5) * res + f64::from(oy);
+                    let d2 = (qx - px).powi(2) + (qy - py).powi(2);
+                    if d2 < best_d2 {
+                        best_d2 = d2;
+                        best = Some((j, qx - px, qy - py));
+                    }
+                }
+            }
+            // Content farther than a cell from here (the old grid's edge) is not taken.
+            match best.filter(|_| best_d2 <= res * res) {
+                // (best_d2 = 0.0 marks the shortcut, whose content is within half a cell.)
+                Some((j, ex, ey)) => {
+                    out.road[i] = prev.road[j];
+                    out.not_road[i] = prev.not_road[j];
+                    out.omega[i] = prev.omega[j];
+                    out.observed[i] = prev.observed[j];
+                    out_offset_m[i] = [(c * ex + s * ey) as f32, (-s * ex + c * ey) as f32];
+                }
+                None => {
+                    out.road[i] = 0.0;
+                    out.not_road[i] = 0.0;
+                    out.omega[i] = 1.0;
+                    out.observed[i] = 0;
+                }
+            }
+            out.points[i] = 0;
         }
     }
 }
@@ -675,8 +738,9 @@ pub struct Mapper {
     clusters: Vec<u32>,
     /// Scan cells touched last step (to reset the ScanGrid sparsely).
     last_touched: Vec<u32>,
-    /// Where the RoadGrid's content sits off its cell centres (see [`reproject_tracked`]).
-    residual_m: [f64; 2],
+    /// Where each RoadGrid cell's content sits off its centre (see [`reproject_tracked`]).
+    offset_m: Vec<[f32; 2]>,
+    spare_offset_m: Vec<[f32; 2]>,
 }
 
 impl Mapper {
@@ -696,7 +760,8 @@ impl Mapper {
             dilated: vec![0; n],
             clusters: vec![0; n],
             last_touched: Vec::new(),
-            residual_m: [0.0; 2],
+            offset_m: vec![[0.0; 2]; n],
+            spare_offset_m: Vec::with_capacity(n),
         }
     }
 
@@ -706,8 +771,15 @@ impl Mapper {
         let cfg = self.cfg;
         let spec = self.spec;
         // RoadGrid(t−1) in the new frame.
-        reproject_tracked(&self.road, motion, &mut self.residual_m, &mut self.spare);
+        reproject_tracked(
+            &self.road,
+            &self.offset_m,
+            motion,
+            &mut self.spare,
+            &mut self.spare_offset_m,
+        );
         std::mem::swap(&mut self.road, &mut self.spare);
+        std::mem::swap(&mut self.offset_m, &mut self.spare_offset_m);
 
         // ScanGrid(t): reset last scan's cells, histogram the new points.
         for &i in &self.last_touched {
@@ -1343,10 +1415,11 @@ mod tests {
             dyaw_rad: 0.0,
         };
         let (mut plain, mut out) = (grid.clone(), RoadGrid::vacuous(spec));
-        let mut residual = [0.0; 2];
+        let (mut off, mut off_out) = (vec![[0.0f32; 2]; grid.len()], Vec::new());
         for _ in 0..60 {
-            reproject_tracked(&grid, motion, &mut residual, &mut out);
+            reproject_tracked(&grid, &off, motion, &mut out, &mut off_out);
             std::mem::swap(&mut grid, &mut out);
+            std::mem::swap(&mut off, &mut off_out);
             reproject(&plain, motion, &mut out);
             std::mem::swap(&mut plain, &mut out);
             x -= 0.83;
@@ -1361,10 +1434,84 @@ mod tests {
             (gx - x).abs() <= 0.1 + 1e-9 && (gy - y).abs() < 1e-9,
             "{gx} vs {x}"
         );
-        assert!((residual[0] - (x - gx)).abs() < 1e-9, "{residual:?}");
+        let i = grid.road.iter().position(|&r| r == 1.0).unwrap();
+        assert!(
+            (f64::from(off[i][0]) - (x - gx)).abs() < 1e-5,
+            "{:?}",
+            off[i]
+        );
         // Plain nearest neighbour slips 3 cm a step: 1.8 m behind after 60 steps.
         let [px, _] = found(&plain);
         assert!((px - x - 1.8).abs() < 0.11, "{px} vs {x}");
+    }
+
+    #[test]
+    fn tracked_reprojection_follows_a_turn() {
+        let spec = GridSpec {
+            rows: 200,
+            cols: 200,
+            resolution_m: 0.2,
+        };
+        let motion = EgoMotion {
+            dx_m: 0.37,
+            dy_m: 0.02,
+            dyaw_rad: 0.023,
+        };
+        let (s, c) = motion.dyaw_rad.sin_cos();
+        for (r0, c0) in [(30usize, 40usize), (100, 20), (170, 150)] {
+            let mut grid = RoadGrid::vacuous(spec);
+            let mut plain = RoadGrid::vacuous(spec);
+            // A 3 × 3 block (single cells can be dropped or doubled by any nearest-neighbour
+            // resampling under rotation); its centroid is compared with the world point.
+            for g in [&mut grid, &mut plain] {
+                for i in [r0 - 1, r0, r0 + 1] {
+                    for j in [c0 - 1, c0, c0 + 1] {
+                        g.road[i * spec.cols + j] = 1.0;
+                        g.omega[i * spec.cols + j] = 0.0;
+                    }
+                }
+            }
+            let mut q = spec.cell_centre_sensor(r0, c0);
+            let (mut off, mut off_out, mut out) = (
+                vec![[0.0f32; 2]; grid.len()],
+                Vec::new(),
+                RoadGrid::vacuous(spec),
+            );
+            let (mut worst, mut worst_plain) = (0.0f64, 0.0f64);
+            for _ in 0..40 {
+                reproject_tracked(&grid, &off, motion, &mut out, &mut off_out);
+                std::mem::swap(&mut grid, &mut out);
+                std::mem::swap(&mut off, &mut off_out);
+                reproject(&plain, motion, &mut out);
+                std::mem::swap(&mut plain, &mut out);
+                // Where the world point now is: Rᵀ (q − t).
+                let (dx, dy) = (q[0] - motion.dx_m, q[1] - motion.dy_m);
+                q = [c * dx + s * dy, -s * dx + c * dy];
+                if q[0].abs() > 19.0 || q[1].abs() > 19.0 {
+                    break;
+                }
+                let at = |g: &RoadGrid| {
+                    let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+                    for i in (0..g.len()).filter(|&i| g.road[i] == 1.0) {
+                        let [x, y] = spec.cell_centre_sensor(i / spec.cols, i % spec.cols);
+                        n += 1.0;
+                        sx += x;
+                        sy += y;
+                    }
+                    assert!(n > 0.0, "block lost at {q:?}");
+                    ((sx / n - q[0]).powi(2) + (sy / n - q[1]).powi(2)).sqrt()
+                };
+                worst = worst.max(at(&grid));
+                worst_plain = worst_plain.max(at(&plain));
+            }
+            // Within a cell all along, where plain nearest neighbour drifts away.
+            eprintln!("({r0}, {c0}): tracked {worst:.3} m, plain {worst_plain:.3} m");
+            assert!(worst <= 0.2, "({r0}, {c0}): tracked off by {worst} m");
+            assert!(
+                worst_plain > 2.0 * worst,
+                "({r0}, {c0}): plain {worst_plain} m"
+            );
+        }
     }
 
     #[test]
