@@ -4,7 +4,9 @@
 //! RoadGrid is populated and the conflict analysis finds obstacles. Single-threaded.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use labeler::evidential::mapper::{EgoMotion, GridPoint, Mapper, MapperConfig};
+use labeler::evidential::mapper::{
+    reproject, reproject_tracked, EgoMotion, GridPoint, Mapper, MapperConfig, RoadGrid,
+};
 use labeler::evidential::Mass;
 
 /// Rays of 32 lasers (−25° … +15°) over 1800 azimuths hitting the plane z = −1.9, a box, or a
@@ -94,6 +96,27 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(points.len() as u64));
     g.bench_function("step_57600_points_400x250", |b| {
         b.iter(|| mapper.step(std::hint::black_box(&points), motion))
+    });
+    // The reprojection alone, plain nearest neighbour against the offset-tracking one used by
+    // `step`, on the populated RoadGrid.
+    let grid = mapper.road_grid().clone();
+    let mut out = RoadGrid::vacuous(grid.spec);
+    g.throughput(Throughput::Elements(grid.len() as u64));
+    g.bench_function("reproject_plain_400x250", |b| {
+        b.iter(|| reproject(std::hint::black_box(&grid), motion, &mut out))
+    });
+    let offsets = vec![[0.03f32, -0.04]; grid.len()];
+    let mut out_offsets = Vec::new();
+    g.bench_function("reproject_tracked_400x250", |b| {
+        b.iter(|| {
+            reproject_tracked(
+                std::hint::black_box(&grid),
+                &offsets,
+                motion,
+                &mut out,
+                &mut out_offsets,
+            )
+        })
     });
     g.finish();
 }

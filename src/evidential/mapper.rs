@@ -599,50 +599,54 @@ pub fn reproject_tracked(
     let half_w = 0.5 * spec.cols as f64 * res;
     let (rows, cols) = (spec.rows as i64, spec.cols as i64);
     let offset = |j: usize| prev_offset_m.get(j).copied().unwrap_or([0.0; 2]);
+    let half_res = 0.5 * res;
     for r in 0..spec.rows {
+        let [x0, y0] = spec.cell_centre_sensor(r, 0);
+        // Moved centre of (r, 0) in the old frame and the step of one column (−res along new y).
+        let mut px = motion.dx_m + c * x0 - s * y0;
+        let mut py = motion.dy_m + s * x0 + c * y0;
+        let (step_x, step_y) = (s * res, -c * res);
         for k in 0..spec.cols {
             let i = r * spec.cols + k;
-            let [x, y] = spec.cell_centre_sensor(r, k);
-            let (px, py) = (motion.dx_m + c * x - s * y, motion.dy_m + s * x + c * y);
             let (u, v) = ((half_l - px) / res, (half_w - py) / res);
             let (ur, vc) = (u.floor() as i64, v.floor() as i64);
+            let inside = ur >= 0 && vc >= 0 && ur < rows && vc < cols;
             // The holding cell's content if it lies within half a cell of here (most cells),
             // else the nearest content among the 3 × 3 cells around it.
             let mut best: Option<(usize, f64, f64)> = None;
             let mut best_d2 = f64::INFINITY;
-            if ur >= 0 && vc >= 0 && ur < rows && vc < cols {
+            if inside {
                 let j = (ur * cols + vc) as usize;
                 let [ox, oy] = offset(j);
-                let ex = half_l - (ur as f64 + 0.5) * res + f64::from(ox) - px;
-                let ey = half_w - (vc as f64 + 0.5) * res + f64::from(oy) - py;
-                if ex.abs() <= 0.5 * res && ey.abs() <= 0.5 * res {
+                // Centre of (ur, vc) minus p is res·(u − ur − ½) along x (likewise y).
+                let ex = res * (u - ur as f64 - 0.5) + f64::from(ox);
+                let ey = res * (v - vc as f64 - 0.5) + f64::from(oy);
+                if ex.abs() <= half_res && ey.abs() <= half_res {
                     best = Some((j, ex, ey));
                     best_d2 = 0.0;
                 }
             }
-            for dr in -1..=1i64 {
-                if best_d2 == 0.0 {
-                    break;
-                }
-                for dc in -1..=1i64 {
-                    let (rr, cc) = (ur + dr, vc + dc);
-                    if rr < 0 || cc < 0 || rr >= rows || cc >= cols {
-                        continue;
-                    }
-                    let j = (rr * cols + cc) as usize;
-                    let [ox, oy] = offset(j);
-                    let qx = half_l - (rr as f64 + 0.5) * res + f64::from(ox);
-                    let qy = half_w - (cc as f64 + 0.5) * res + f64::from(oy);
-                    let d2 = (qx - px).powi(2) + (qy - py).powi(2);
-                    if d2 < best_d2 {
-                        best_d2 = d2;
-                        best = Some((j, qx - px, qy - py));
+            if best.is_none() {
+                for dr in -1..=1i64 {
+                    for dc in -1..=1i64 {
+                        let (rr, cc) = (ur + dr, vc + dc);
+                        if rr < 0 || cc < 0 || rr >= rows || cc >= cols {
+                            continue;
+                        }
+                        let j = (rr * cols + cc) as usize;
+                        let [ox, oy] = offset(j);
+                        let ex = res * (u - rr as f64 - 0.5) + f64::from(ox);
+                        let ey = res * (v - cc as f64 - 0.5) + f64::from(oy);
+                        let d2 = ex * ex + ey * ey;
+                        if d2 < best_d2 {
+                            best_d2 = d2;
+                            best = Some((j, ex, ey));
+                        }
                     }
                 }
             }
             // Content farther than a cell from here (the old grid's edge) is not taken.
             match best.filter(|_| best_d2 <= res * res) {
-                // (best_d2 = 0.0 marks the shortcut, whose content is within half a cell.)
                 Some((j, ex, ey)) => {
                     out.road[i] = prev.road[j];
                     out.not_road[i] = prev.not_road[j];
@@ -658,6 +662,8 @@ pub fn reproject_tracked(
                 }
             }
             out.points[i] = 0;
+            px += step_x;
+            py += step_y;
         }
     }
 }
