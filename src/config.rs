@@ -55,6 +55,8 @@ pub struct Config {
     pub writers: crate::dataset::writers_config::WritersConfig,
     /// GLR point classifiers (`labeler classify`).
     pub classify: crate::evidential::glr::ClassifyConfig,
+    /// Evidential road-grid mapper and its CAN odometry.
+    pub mapper: crate::evidential::mapper::MapperConfig,
 }
 
 impl Config {
@@ -115,6 +117,7 @@ impl Config {
         }
         self.writers.validate().map_err(invalid("writers"))?;
         self.classify.validate().map_err(invalid("classify"))?;
+        self.mapper.validate().map_err(invalid("mapper"))?;
         Ok(())
     }
 }

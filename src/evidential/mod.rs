@@ -5,8 +5,10 @@
 pub mod features;
 pub mod fusion;
 pub mod glr;
+pub mod mapper;
 pub mod mass;
 pub mod metrics;
+pub mod odometry;
 pub mod source;
 
 pub use fusion::{fuse_commonality, fuse_pairwise, LogCommonality};
