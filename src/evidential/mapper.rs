@@ -624,6 +624,23 @@ pub fn reproject_tracked(
                 if ex.abs() <= half_res && ey.abs() <= half_res {
                     best = Some((j, ex, ey));
                     best_d2 = 0.0;
+                } else {
+                    // Neighbours' offsets are alike: the cell the content displacement points
+                    // at usually holds the right content.
+                    let (ur1, vc1) = (
+                        (u + f64::from(ox) / res).floor() as i64,
+                        (v + f64::from(oy) / res).floor() as i64,
+                    );
+                    if ur1 >= 0 && vc1 >= 0 && ur1 < rows && vc1 < cols {
+                        let j1 = (ur1 * cols + vc1) as usize;
+                        let [ox1, oy1] = offset(j1);
+                        let ex1 = res * (u - ur1 as f64 - 0.5) + f64::from(ox1);
+                        let ey1 = res * (v - vc1 as f64 - 0.5) + f64::from(oy1);
+                        if ex1.abs() <= half_res && ey1.abs() <= half_res {
+                            best = Some((j1, ex1, ey1));
+                            best_d2 = 0.0;
+                        }
+                    }
                 }
             }
             if best.is_none() {
