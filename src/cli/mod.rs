@@ -18,6 +18,7 @@ pub mod grids;
 pub mod ground;
 pub mod inspect;
 pub mod map;
+pub mod roadmap;
 pub mod run;
 pub mod simulate;
 pub mod split;
@@ -61,6 +62,9 @@ pub enum Command {
     /// Estimated evidential road grids against ground-truth grids, scan by scan: Map-Score,
     /// Overall Error, cross-correlation, precision / recall / F1 / IoU, CSV and plot.
     EvalGrids(eval_grids::EvalGridsArgs),
+    /// Evidential road grid over a drive: fused per-point masses of the classifiers, conflict
+    /// analysis, road-object clusters, accumulation with CAN odometry (paper section 7).
+    Roadmap(roadmap::RoadmapArgs),
     /// Show what a recording holds: topics, message types, counts, time span, and for Velodyne
     /// data the sensor model, return mode, RPM, packets per rotation, rotations and dropped packets.
     Inspect(inspect::InspectArgs),
@@ -122,6 +126,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Grids(args) => grids::run(args, &ctx),
         Command::Eval(args) => eval::run(args, &ctx),
         Command::EvalGrids(args) => eval_grids::run(args, &ctx),
+        Command::Roadmap(args) => roadmap::run(args, &ctx),
         Command::Inspect(args) => inspect::run(args, &ctx),
         Command::Decode(args) => decode::run(args, &ctx),
         Command::Map(cmd) => map::run(cmd, &ctx),
