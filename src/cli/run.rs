@@ -792,7 +792,7 @@ fn write_scan_files(
             north_m,
             yaw_rad,
         };
-        let cells = crate::grid::ground_truth(spec, &pose, |p| road.query(p).class);
+        let cells = crate::grid::ground_truth_map(spec, &pose, road);
         let rel = format!("grids/{name}.npy");
         crate::grid::write_npy(&dir.join(&rel), spec, &cells)
             .with_context(|| format!("cannot write {rel}"))?;

@@ -158,6 +158,19 @@ where
     out
 }
 
+/// [`ground_truth`] with `road.query(p).class`, the same cells exactly, computed row by row
+/// with [`RoadMap::class_line`] (a few exact queries per row instead of one per cell).
+pub fn ground_truth_map(spec: &GridSpec, pose: &Pose, road: &crate::map::RoadMap) -> Vec<u8> {
+    let mut out = vec![0u8; spec.rows * spec.cols];
+    out.par_chunks_mut(spec.cols.max(1))
+        .enumerate()
+        .for_each(|(r, row)| {
+            let (p0, step) = row_start_and_step(spec, pose, r);
+            road.class_line(p0, step, row);
+        });
+    out
+}
+
 /// [`ground_truth`] from a raster: the same cell centres, classes from
 /// [`RasterCache::class_line`] (do-not-care outside the raster's window), rows in parallel.
 pub fn ground_truth_raster(spec: &GridSpec, pose: &Pose, raster: &RasterCache) -> Vec<u8> {

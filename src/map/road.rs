@@ -50,8 +50,13 @@ struct Buckets {
     ids: Vec<u32>,
 }
 
-/// Cells per segment: a few candidates per cell near edges, build time a fraction of map load.
-const CELLS_PER_SEGMENT: f64 = 1.0;
+/// Cells per segment: cells about a lane width or less, so that a query near an edge (most
+/// labelled ground points) scans a handful of candidates; build time stays a fraction of map
+/// load (the candidate list is exact at any cell size, only its length changes).
+const CELLS_PER_SEGMENT: f64 = 16.0;
+/// Grid margin beyond the edges' box, metres (at least two cells): LiDAR ground points and
+/// grid cells a few tens of metres outside a map's edges stay off the slower R-tree path.
+const MARGIN_M: f64 = 30.0;
 /// Upper bound on the number of cells (offsets memory 4 bytes each).
 const MAX_CELLS: f64 = 4_000_000.0;
 
@@ -73,10 +78,11 @@ impl Buckets {
         let mut cell_m = (span[0] * span[1] / cells).sqrt();
         // A thin map (one straight road) must not get millions of cells along its length.
         cell_m = cell_m.max(span[0].max(span[1]) / cells);
-        // Margin of two cells: queries just outside the edges' box stay on the fast path.
-        let origin_m = [lo[0] - 2.0 * cell_m, lo[1] - 2.0 * cell_m];
-        let nx = ((span[0] / cell_m).ceil() as usize + 4).max(1);
-        let ny = ((span[1] / cell_m).ceil() as usize + 4).max(1);
+        // Margin: queries outside the edges' box but near it stay on the fast path.
+        let margin_cells = (MARGIN_M / cell_m).ceil().clamp(2.0, 64.0);
+        let origin_m = [lo[0] - margin_cells * cell_m, lo[1] - margin_cells * cell_m];
+        let nx = ((span[0] / cell_m).ceil() as usize + 2 * margin_cells as usize).max(1);
+        let ny = ((span[1] / cell_m).ceil() as usize + 2 * margin_cells as usize).max(1);
         let half_diag_m = cell_m * std::f64::consts::FRAC_1_SQRT_2;
         let lists: Vec<Vec<u32>> = (0..nx * ny)
             .into_par_iter()
@@ -468,6 +474,51 @@ impl RoadMap {
         Query {
             class,
             signed_distance_m: sd,
+        }
+    }
+
+    /// Classes (as u8) of the points `p0 + k·step`, `k < out.len()`, each equal to
+    /// [`Self::query`]`(p).class`. Signed distances are 1-Lipschitz: after one exact query at
+    /// distance `reach` from the nearest road edge (and do-not-care edge, when that decides),
+    /// the following points closer than `reach` (less a rounding margin) share its class and
+    /// are not queried. Ground-truth grids (0.2 m cells, edges metres away) query a few cells
+    /// per row instead of all.
+    pub fn class_line(&self, p0: [f64; 2], step: [f64; 2], out: &mut [u8]) {
+        // Far above the rounding of the distance computations at map coordinates (~1e-10 m).
+        const MARGIN_M: f64 = 1e-6;
+        let step_m = step[0].hypot(step[1]);
+        let n = out.len();
+        let mut k = 0;
+        while k < n {
+            let kf = k as f64;
+            let p = [p0[0] + kf * step[0], p0[1] + kf * step[1]];
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                out[k] = Class::NotRoad as u8;
+                k += 1;
+                continue;
+            }
+            let sd = self.road.signed_distance(p).unwrap_or(f64::NEG_INFINITY);
+            let (class, reach_m) = if sd >= 0.0 {
+                (Class::Road, sd)
+            } else {
+                match self.dont_care.signed_distance(p) {
+                    Some(d) if d >= 0.0 => (Class::DontCare, d.min(-sd)),
+                    Some(d) => (Class::NotRoad, (-d).min(-sd)),
+                    None => (Class::NotRoad, -sd),
+                }
+            };
+            out[k] = class as u8;
+            k += 1;
+            // Cells j > k - 1 with (j - k + 1)·step ≤ reach − margin keep both signs.
+            let free = reach_m - MARGIN_M;
+            if step_m > 0.0 && free > step_m {
+                let skip = ((free / step_m).floor() as usize).min(n - k);
+                out[k..k + skip].fill(class as u8);
+                k += skip;
+            } else if step_m == 0.0 && free > 0.0 {
+                out[k..].fill(class as u8);
+                k = n;
+            }
         }
     }
 

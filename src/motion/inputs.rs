@@ -167,7 +167,9 @@ pub fn read_inputs(
         cfg.heading_source,
         HeadingSource::Auto | HeadingSource::Odometry
     );
-    for item in rec.messages(None)? {
+    // Velodyne packets are most of a bag's bytes and none of this pass's business.
+    let keep = |_: &str, ty: &str| !Recording::is_lidar_type(ty);
+    for item in rec.messages_kept(&keep)?.messages {
         let m = match item {
             Ok(m) => m,
             Err(e) => {

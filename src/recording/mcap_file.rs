@@ -98,6 +98,78 @@ impl McapPart {
     }
 }
 
+impl McapPart {
+    /// The messages `keep(topic, type)` accepts, in stream order with their stream indexes
+    /// (from `base_index`), read from the summary's chunk index with the chunks decompressed
+    /// in parallel (rayon). None when the file has no chunk index, when its chunks do not hold
+    /// every message the statistics count, or when anything fails: the caller then streams,
+    /// which reports errors where they are.
+    pub(crate) fn messages_indexed(
+        &self,
+        keep: &(dyn Fn(&str, &str) -> bool + Sync),
+        base_index: u64,
+    ) -> Option<Vec<Message<'static>>> {
+        use rayon::prelude::*;
+        let summary = mcap::Summary::read(&self.map).ok()??;
+        let total = summary.stats.as_ref()?.message_count;
+        let mut chunks = summary.chunk_indexes.clone();
+        if chunks.is_empty() {
+            return None;
+        }
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let names: BTreeMap<u16, (Arc<str>, Arc<str>, bool)> = summary
+            .channels
+            .values()
+            .map(|c| {
+                let ty = schema_name(c);
+                let kept = keep(&c.topic, &ty);
+                (c.id, (c.topic.as_str().into(), ty.into(), kept))
+            })
+            .collect();
+        // Per chunk: its message count and the kept messages with their index in the chunk.
+        type Kept = Vec<(u64, Message<'static>)>;
+        let per_chunk: Vec<(u64, Kept)> = chunks
+            .par_iter()
+            .map(|index| -> Option<(u64, Kept)> {
+                let mut count = 0u64;
+                let mut kept = Vec::new();
+                for m in summary.stream_chunk(&self.map, index).ok()? {
+                    let m = m.ok()?;
+                    let (topic, msg_type, wanted) = names.get(&m.channel.id)?;
+                    if *wanted {
+                        let log_time_ns = i64::try_from(m.log_time).ok()?;
+                        kept.push((
+                            count,
+                            Message {
+                                topic: topic.clone(),
+                                msg_type: msg_type.clone(),
+                                log_time_ns,
+                                msg_index: 0,
+                                data: Cow::Owned(m.data.into_owned()),
+                            },
+                        ));
+                    }
+                    count += 1;
+                }
+                Some((count, kept))
+            })
+            .collect::<Option<Vec<_>>>()?;
+        if per_chunk.iter().map(|(n, _)| n).sum::<u64>() != total {
+            return None;
+        }
+        let mut out = Vec::new();
+        let mut first = base_index;
+        for (count, kept) in per_chunk {
+            out.extend(kept.into_iter().map(|(k, mut m)| {
+                m.msg_index = first + k;
+                m
+            }));
+            first += count;
+        }
+        Some(out)
+    }
+}
+
 fn schema_name(c: &mcap::Channel<'_>) -> String {
     c.schema
         .as_ref()

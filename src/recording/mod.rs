@@ -518,6 +518,43 @@ impl Recording {
         Ok(Messages::new(self, topic))
     }
 
+    /// [`Recording::messages`]`(None)` without the messages `keep(topic, type)` rejects (its
+    /// errors kept), collected: a single MCAP file with a chunk index has its chunks
+    /// decompressed in parallel, else the stream is read. For passes over the small topics
+    /// (GNSS, IMU, CAN, tf) of a bag whose bytes are mostly Velodyne packets.
+    pub fn messages_kept(
+        &self,
+        keep: &(dyn Fn(&str, &str) -> bool + Sync),
+    ) -> Result<KeptMessages, RecordingError> {
+        if let [Part::Mcap(p)] = self.parts.as_slice() {
+            if let Some(v) = p.messages_indexed(keep, 0) {
+                return Ok(KeptMessages {
+                    messages: v.into_iter().map(Ok).collect(),
+                    indexed: true,
+                });
+            }
+        }
+        let messages = self
+            .messages(None)?
+            .filter(|m| m.as_ref().map_or(true, |m| keep(&m.topic, &m.msg_type)))
+            .map(|m| {
+                m.map(|m| Message {
+                    data: Cow::Owned(m.data.into_owned()),
+                    ..m
+                })
+            })
+            .collect();
+        Ok(KeptMessages {
+            messages,
+            indexed: false,
+        })
+    }
+
+    /// Whether messages of `msg_type` carry Velodyne data packets.
+    pub fn is_lidar_type(msg_type: &str) -> bool {
+        matches!(msg_type, SCAN_TYPE | PACKET_TYPE | pcap::DATA_TYPE)
+    }
+
     /// The Velodyne topic: the named one (checked), else the only one whose type carries
     /// Velodyne packets.
     pub fn lidar_topic(&self, topic: Option<&str>) -> Result<String, RecordingError> {
@@ -605,6 +642,15 @@ impl Recording {
             messages: Messages::new(self, Some(&topic)),
         })
     }
+}
+
+/// What [`Recording::messages_kept`] read.
+#[derive(Debug)]
+pub struct KeptMessages {
+    /// The kept messages and the stream's errors, in stream order.
+    pub messages: Vec<Result<Message<'static>, RecordingError>>,
+    /// True when read from the MCAP chunk index (in parallel), false when streamed.
+    pub indexed: bool,
 }
 
 /// Counters of a stream so far.
