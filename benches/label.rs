@@ -123,22 +123,44 @@ fn bench_label(c: &mut Criterion) {
 }
 
 /// A whole `labeler run --every 10m` over a 60 s drive (release binary), against the drive's
-/// duration. Printed, not a criterion measurement: one run is seconds long.
+/// duration. Printed, not a criterion measurement: one run is seconds long. Knobs:
+/// `LABEL_BENCH_DRIVE_S` (drive length to simulate, s) or `LABEL_BENCH_DRIVE_DIR`, a folder
+/// holding `recordings/` and `maps/` from an earlier `labeler simulate` (a 10-minute drive
+/// takes minutes to simulate), then labelled into a temporary folder. CPU time (user + sys of
+/// the run) is printed too: on a loaded machine it moves less than wall time.
 fn bench_whole_run(_c: &mut Criterion) {
-    let seconds: f64 = std::env::var("LABEL_BENCH_DRIVE_S")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(60.0);
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    simulate(dir, &format!("{seconds}s"), true);
+    let (recordings, maps) = match std::env::var("LABEL_BENCH_DRIVE_DIR") {
+        Ok(d) => {
+            let d = std::path::PathBuf::from(d);
+            (d.join("recordings"), d.join("maps"))
+        }
+        Err(_) => {
+            let seconds: f64 = std::env::var("LABEL_BENCH_DRIVE_S")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(60.0);
+            simulate(dir, &format!("{seconds}s"), true);
+            (dir.join("recordings"), dir.join("maps"))
+        }
+    };
+    let cpu_before = children_cpu_s();
     let t = Instant::now();
     let out = Command::new(labeler_bin())
         .current_dir(dir)
-        .args(["--json", "run", "--every", "10m"])
+        .arg("--json")
+        .arg("run")
+        .args(["--every", "10m", "--force", "--out"])
+        .arg(dir.join("out"))
+        .arg("--recordings")
+        .arg(&recordings)
+        .arg("--maps")
+        .arg(&maps)
         .output()
         .unwrap();
     let wall = t.elapsed().as_secs_f64();
+    let cpu = children_cpu_s() - cpu_before;
     assert!(
         out.status.success(),
         "{}",
@@ -146,11 +168,35 @@ fn bench_whole_run(_c: &mut Criterion) {
     );
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    let seconds = drive_seconds(&dir.join("out/dataset/manifest.json")).unwrap_or(f64::NAN);
     println!(
-        "whole run: {seconds} s drive, {} scans labelled in {wall:.2} s = {:.0}× real time",
+        "whole run: {seconds:.0} s drive, {} scans labelled in {wall:.2} s wall ({cpu:.1} s CPU) = {:.0}× real time",
         s["scans"],
         seconds / wall
     );
+}
+
+/// Recorded duration summed over the manifest's recordings, seconds.
+fn drive_seconds(manifest: &Path) -> Option<f64> {
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(manifest).ok()?).ok()?;
+    Some(
+        m["recordings"]
+            .as_array()?
+            .iter()
+            .filter_map(|r| r["duration_s"].as_f64())
+            .sum(),
+    )
+}
+
+/// User + system CPU seconds of the finished children of this process.
+fn children_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct we pass and touches nothing else.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
 }
 
 criterion_group!(benches, bench_label, bench_whole_run);

@@ -235,37 +235,48 @@ fn write_parquet(
             &layout.channels,
             options,
         )?;
-        for (s, side) in scans.iter().zip(sides) {
-            let img_path = dir.join(image_file(&s.name));
-            let (shape, image) = super::npy::read_npy_f32(&img_path)?;
-            let expected = [layout.rows, layout.cols, layout.channels.len()];
-            if shape.as_slice() != expected {
-                return Err(io::Error::other(format!(
-                    "{}: shape {shape:?}, expected {expected:?}",
-                    img_path.display()
-                ))
-                .into());
+        // A row group's images are read in parallel (rayon), then appended in order.
+        let group = options.row_group_scans.max(1);
+        let rows: Vec<(&&super::store::ScanMeta, &Side)> = scans.iter().zip(sides).collect();
+        for batch in rows.chunks(group) {
+            use rayon::prelude::*;
+            let images = batch
+                .par_iter()
+                .map(|(s, _)| {
+                    let img_path = dir.join(image_file(&s.name));
+                    super::npy::read_npy_f32(&img_path).map(|v| (img_path, v))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            for ((s, side), (img_path, (shape, image))) in batch.iter().zip(images) {
+                let expected = [layout.rows, layout.cols, layout.channels.len()];
+                if shape.as_slice() != expected {
+                    return Err(io::Error::other(format!(
+                        "{}: shape {shape:?}, expected {expected:?}",
+                        img_path.display()
+                    ))
+                    .into());
+                }
+                w.write(&LabelledScan {
+                    name: s.name.clone(),
+                    recording: s.recording.clone(),
+                    scan_index: s.scan_index,
+                    stamp_ns: s.stamp_ns,
+                    east_m: s.east_m,
+                    north_m: s.north_m,
+                    up_m: s.up_m,
+                    yaw_rad: s.yaw_rad,
+                    crs: s.crs.clone(),
+                    sigma_n_m: s.sigma_n_m,
+                    sigma_e_m: s.sigma_e_m,
+                    sigma_b_m: s.sigma_b_m,
+                    split: side.as_str().to_string(),
+                    rows: layout.rows,
+                    cols: layout.cols,
+                    channels: layout.channels.clone(),
+                    image,
+                    points: Vec::new(),
+                })?;
             }
-            w.write(&LabelledScan {
-                name: s.name.clone(),
-                recording: s.recording.clone(),
-                scan_index: s.scan_index,
-                stamp_ns: s.stamp_ns,
-                east_m: s.east_m,
-                north_m: s.north_m,
-                up_m: s.up_m,
-                yaw_rad: s.yaw_rad,
-                crs: s.crs.clone(),
-                sigma_n_m: s.sigma_n_m,
-                sigma_e_m: s.sigma_e_m,
-                sigma_b_m: s.sigma_b_m,
-                split: side.as_str().to_string(),
-                rows: layout.rows,
-                cols: layout.cols,
-                channels: layout.channels.clone(),
-                image,
-                points: Vec::new(),
-            })?;
         }
         w.finish()?;
         Ok(())

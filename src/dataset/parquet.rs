@@ -281,9 +281,14 @@ impl DatasetWriter {
         let nc = self.channels.len();
         let cells = self.rows * self.cols;
         let item = Arc::new(Field::new("item", DataType::Float32, false));
-        for ch in 0..nc {
-            // De-interleave H×W×C into one plane per channel.
-            let plane: Vec<f32> = scan.image.iter().skip(ch).step_by(nc).copied().collect();
+        // De-interleave H×W×C into one plane per channel, in one pass over the image.
+        let mut planes: Vec<Vec<f32>> = vec![vec![0f32; cells]; nc];
+        for (k, cell) in scan.image.chunks_exact(nc).enumerate().take(cells) {
+            for (plane, &v) in planes.iter_mut().zip(cell) {
+                plane[k] = v;
+            }
+        }
+        for plane in planes {
             let values = Arc::new(Float32Array::from(plane));
             let list = FixedSizeListArray::try_new(item.clone(), cells as i32, values, None)
                 .map_err(|e| shape(e.to_string()))?;

@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use image::{ImageEncoder, Rgb, RgbImage};
+use image::{ImageEncoder, RgbImage};
 
 use super::labelled::LabelledScan;
 use super::write_atomic;
@@ -116,7 +116,10 @@ pub fn render_preview(scan: &LabelledScan, opt: PreviewOptions) -> Result<RgbIma
     } else {
         80.0
     };
-    let mut img = RgbImage::new(width as u32, height as u32);
+    // Pixels go straight into the raw buffer: each image row is drawn once per panel, then
+    // copied to the `scale − 1` rows under it.
+    let row_bytes = width * 3;
+    let mut raw = vec![0u8; row_bytes * height];
     for r in 0..scan.rows {
         for c in 0..scan.cols {
             let cell = &scan.image[(r * scan.cols + c) * nc..][..nc];
@@ -144,14 +147,22 @@ pub fn render_preview(scan: &LabelledScan, opt: PreviewOptions) -> Result<RgbIma
                 if is_ignored { IGNORE_RGB } else { [0; 3] },
             ];
             for (k, rgb) in colours.into_iter().enumerate() {
-                for dy in 0..scale {
-                    let y = k * panel_h + r * scale + dy;
-                    img.put_pixel(c as u32, y as u32, Rgb(rgb));
-                }
+                let at = (k * panel_h + r * scale) * row_bytes + c * 3;
+                raw[at..at + 3].copy_from_slice(&rgb);
+            }
+        }
+        for k in 0..PANELS.len() {
+            let first = (k * panel_h + r * scale) * row_bytes;
+            for dy in 1..scale {
+                raw.copy_within(first..first + row_bytes, first + dy * row_bytes);
             }
         }
     }
-    Ok(img)
+    RgbImage::from_raw(width as u32, height as u32, raw).ok_or(PreviewError::TooLarge {
+        index: scan.scan_index,
+        width,
+        height,
+    })
 }
 
 /// Render and write the preview PNG atomically; returns (width, height).
