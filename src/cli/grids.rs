@@ -133,7 +133,7 @@ pub fn run(args: GridsArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             north_m,
             yaw_rad,
         };
-        let cells = grid::ground_truth(&spec, &pose, |p| road.query(p).class);
+        let cells = grid::ground_truth_map(&spec, &pose, &road);
         let path = args.out.join(format!("{written:06}.npy"));
         grid::write_npy(&path, &spec, &cells)
             .with_context(|| format!("cannot write {}", path.display()))?;
