@@ -15,6 +15,26 @@ pub const CHANNELS: [&str; 9] = [
     "time_offset_us",
 ];
 
+/// Channels per cell.
+const NC: usize = CHANNELS.len();
+
+/// Column-major winners of the last fill: working memory kept between fills, not part of
+/// the image (ignored by `==`).
+#[derive(Clone, Default)]
+struct Scratch(Vec<u32>);
+
+impl PartialEq for Scratch {
+    fn eq(&self, _: &Scratch) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("..")
+    }
+}
+
 /// [`RangeImage::cell_point`] value of an empty cell.
 pub const NO_POINT: u32 = u32::MAX;
 
@@ -31,6 +51,7 @@ pub struct RangeImage {
     pub point_cell: Vec<(u16, u16)>,
     /// For each cell (row-major): index of the scan point shown there, or [`NO_POINT`].
     pub cell_point: Vec<u32>,
+    scratch: Scratch,
 }
 
 impl RangeImage {
@@ -45,6 +66,7 @@ impl RangeImage {
             data: Vec::new(),
             point_cell: Vec::new(),
             cell_point: Vec::new(),
+            scratch: Scratch::default(),
         };
         img.fill(scan, columns);
         img
@@ -52,22 +74,38 @@ impl RangeImage {
 
     /// [`RangeImage::from_scan`] into this image's buffers, reusing their memory: first
     /// touches of fresh pages dominate the cost of a new 2 MB image per scan.
+    ///
+    /// Two passes, because points come in firing order (column by column) and the image is
+    /// row-major. The first picks each cell's winner into a column-major scratch, so one
+    /// firing's lasers land in two adjacent cache lines instead of 32 rows 7 KB apart. The
+    /// second transposes tile by tile: every cell of `data` and `cell_point` is written once,
+    /// in sequential runs, while the tile's points stay in cache; losers are never copied
+    /// and nothing needs clearing first.
     pub fn fill(&mut self, scan: &Scan, columns: usize) {
         let cols = columns.clamp(1, 36000);
         let rows = scan.row_elevation_deg.len().max(1);
-        let nc = CHANNELS.len();
         let cells = rows * cols;
         self.rows = rows;
         self.cols = cols;
-        let cell_point = &mut self.cell_point;
-        cell_point.clear();
-        cell_point.resize(cells, NO_POINT);
+        self.pick_winners(scan);
+        // Every cell is written by `write_cells`: only grow, never clear.
+        self.data.truncate(cells * NC);
+        self.data.resize(cells * NC, 0.0);
+        self.cell_point.truncate(cells);
+        self.cell_point.resize(cells, NO_POINT);
+        self.write_cells(scan);
+    }
+
+    /// First pass: `point_cell` for every point, and the winner of every cell into the
+    /// column-major scratch.
+    fn pick_winners(&mut self, scan: &Scan) {
+        let (rows, cols) = (self.rows, self.cols);
+        let winners = &mut self.scratch.0;
+        winners.clear();
+        winners.resize(rows * cols, NO_POINT);
         let point_cell = &mut self.point_cell;
         point_cell.clear();
         point_cell.reserve(scan.points.len());
-        let data = &mut self.data;
-        data.clear();
-        data.resize(cells * nc, 0.0);
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
         // Column coordinate of an azimuth. Azimuth and cut are both in [0, 360): one branch
@@ -82,23 +120,20 @@ impl RangeImage {
             }
             phase * per_deg
         };
-        let elevation_deg: Vec<f32> = (0..rows)
-            .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
-            .collect();
-        // One pass: a winner writes its cell at once; a later winner overwrites it.
         for (i, p) in scan.points.iter().enumerate() {
             let u = u_of(p.azimuth_deg);
             let col = (u as u32 as usize).min(cols - 1);
             let row = (p.ring as usize).min(rows - 1);
             point_cell.push((row as u16, col as u16));
-            let cell = row * cols + col;
-            let centre = col as f32 + 0.5;
-            let current = cell_point[cell];
+            let Some(slot) = winners.get_mut(col * rows + row) else {
+                continue;
+            };
             // The holder's key is recomputed (same arithmetic) rather than kept: most cells
             // get one point, and a key buffer is another image-sized write per scan.
-            let wins = match scan.points.get(current as usize) {
+            let wins = match scan.points.get(*slot as usize) {
                 None => true,
                 Some(held) => {
+                    let centre = col as f32 + 0.5;
                     let key = (u - centre).abs();
                     let held_key = (u_of(held.azimuth_deg) - centre).abs();
                     // Points come in firing order, so an equal key keeps the earlier firing
@@ -110,25 +145,55 @@ impl RangeImage {
                             && held.stamp_ns == p.stamp_ns)
                 }
             };
-            if !wins {
-                continue;
+            if wins {
+                *slot = i as u32;
             }
-            cell_point[cell] = i as u32;
-            let o = cell * nc;
-            let Some(px) = data.get_mut(o..o + nc) else {
-                continue;
-            };
-            px.copy_from_slice(&[
-                p.x_m,
-                p.y_m,
-                p.z_m,
-                p.intensity as f32,
-                p.range_m,
-                p.azimuth_deg,
-                elevation_deg[row],
-                1.0,
-                p.stamp_ns.wrapping_sub(scan.start_ns) as f32 * 1e-3,
-            ]);
+        }
+    }
+
+    /// Second pass: `cell_point` and every cell of `data` (winner's values, or zeros).
+    fn write_cells(&mut self, scan: &Scan) {
+        let (rows, cols) = (self.rows, self.cols);
+        // A tile's points (TILE firings × lasers, ~64 KB) and winners stay in cache while
+        // its rows are written; each row of a tile is one sequential run.
+        const TILE: usize = 64;
+        let winners = &self.scratch.0;
+        let start_ns = scan.start_ns;
+        for c0 in (0..cols).step_by(TILE) {
+            let c1 = (c0 + TILE).min(cols);
+            for row in 0..rows {
+                let elevation_deg = scan.row_elevation_deg.get(row).copied().unwrap_or(0.0);
+                let (first, last) = (row * cols + c0, row * cols + c1);
+                let (Some(cell_point), Some(out)) = (
+                    self.cell_point.get_mut(first..last),
+                    self.data.get_mut(first * NC..last * NC),
+                ) else {
+                    continue;
+                };
+                let column_winners = (c0..c1).map(|c| winners.get(c * rows + row));
+                for ((w, cp), px) in column_winners
+                    .zip(cell_point.iter_mut())
+                    .zip(out.chunks_exact_mut(NC))
+                {
+                    let pi = w.copied().unwrap_or(NO_POINT);
+                    *cp = pi;
+                    let Some(p) = scan.points.get(pi as usize) else {
+                        px.fill(0.0);
+                        continue;
+                    };
+                    px.copy_from_slice(&[
+                        p.x_m,
+                        p.y_m,
+                        p.z_m,
+                        p.intensity as f32,
+                        p.range_m,
+                        p.azimuth_deg,
+                        elevation_deg,
+                        1.0,
+                        p.stamp_ns.wrapping_sub(start_ns) as f32 * 1e-3,
+                    ]);
+                }
+            }
         }
     }
 
