@@ -75,37 +75,27 @@ impl RangeImage {
     /// [`RangeImage::from_scan`] into this image's buffers, reusing their memory: first
     /// touches of fresh pages dominate the cost of a new 2 MB image per scan.
     ///
-    /// Two passes, because points come in firing order (column by column) and the image is
-    /// row-major. The first picks each cell's winner into a column-major scratch, so one
-    /// firing's lasers land in two adjacent cache lines instead of 32 rows 7 KB apart. The
-    /// second transposes tile by tile: every cell of `data` and `cell_point` is written once,
-    /// in sequential runs, while the tile's points stay in cache; losers are never copied
-    /// and nothing needs clearing first.
+    /// Points come in firing order (column by column) and the image is row-major, so the
+    /// winner of each cell is tracked in a column-major scratch: one firing's lasers hit two
+    /// adjacent cache lines there instead of 32 rows 7 KB apart. A winner's channels are
+    /// written at once (each point is read once); `cell_point` and the zeros of empty cells
+    /// come from the scratch at the end, so the 2 MB image is never cleared first.
     pub fn fill(&mut self, scan: &Scan, columns: usize) {
         let cols = columns.clamp(1, 36000);
         let rows = scan.row_elevation_deg.len().max(1);
         let cells = rows * cols;
         self.rows = rows;
         self.cols = cols;
-        self.pick_winners(scan);
-        // Every cell is written by `write_cells`: only grow, never clear.
-        self.data.truncate(cells * NC);
-        self.data.resize(cells * NC, 0.0);
-        self.cell_point.truncate(cells);
-        self.cell_point.resize(cells, NO_POINT);
-        self.write_cells(scan);
-    }
-
-    /// First pass: `point_cell` for every point, and the winner of every cell into the
-    /// column-major scratch.
-    fn pick_winners(&mut self, scan: &Scan) {
-        let (rows, cols) = (self.rows, self.cols);
         let winners = &mut self.scratch.0;
         winners.clear();
-        winners.resize(rows * cols, NO_POINT);
+        winners.resize(cells, NO_POINT);
         let point_cell = &mut self.point_cell;
         point_cell.clear();
         point_cell.reserve(scan.points.len());
+        // Every cell is written below (winner or zeros): only grow, never clear.
+        let data = &mut self.data;
+        data.truncate(cells * NC);
+        data.resize(cells * NC, 0.0);
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
         // Column coordinate of an azimuth. Azimuth and cut are both in [0, 360): one branch
@@ -120,6 +110,9 @@ impl RangeImage {
             }
             phase * per_deg
         };
+        let elevation_deg: Vec<f32> = (0..rows)
+            .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
+            .collect();
         for (i, p) in scan.points.iter().enumerate() {
             let u = u_of(p.azimuth_deg);
             let col = (u as u32 as usize).min(cols - 1);
@@ -145,24 +138,42 @@ impl RangeImage {
                             && held.stamp_ns == p.stamp_ns)
                 }
             };
-            if wins {
-                *slot = i as u32;
+            if !wins {
+                continue;
             }
+            *slot = i as u32;
+            let o = (row * cols + col) * NC;
+            let Some(px) = data.get_mut(o..o + NC) else {
+                continue;
+            };
+            px.copy_from_slice(&[
+                p.x_m,
+                p.y_m,
+                p.z_m,
+                p.intensity as f32,
+                p.range_m,
+                p.azimuth_deg,
+                elevation_deg[row],
+                1.0,
+                p.stamp_ns.wrapping_sub(scan.start_ns) as f32 * 1e-3,
+            ]);
         }
+        self.finish_cells();
     }
 
-    /// Second pass: `cell_point` and every cell of `data` (winner's values, or zeros).
-    fn write_cells(&mut self, scan: &Scan) {
+    /// `cell_point` (row-major) from the column-major scratch, and zeros in the cells no
+    /// point reached (they still hold the previous image).
+    fn finish_cells(&mut self) {
         let (rows, cols) = (self.rows, self.cols);
-        // A tile's points (TILE firings × lasers, ~64 KB) and winners stay in cache while
-        // its rows are written; each row of a tile is one sequential run.
-        const TILE: usize = 64;
+        self.cell_point.truncate(rows * cols);
+        self.cell_point.resize(rows * cols, NO_POINT);
         let winners = &self.scratch.0;
-        let start_ns = scan.start_ns;
+        // Tiles of columns: a tile's scratch (TILE × rows × 4 bytes) stays in L1 while its
+        // rows are written.
+        const TILE: usize = 64;
         for c0 in (0..cols).step_by(TILE) {
             let c1 = (c0 + TILE).min(cols);
             for row in 0..rows {
-                let elevation_deg = scan.row_elevation_deg.get(row).copied().unwrap_or(0.0);
                 let (first, last) = (row * cols + c0, row * cols + c1);
                 let (Some(cell_point), Some(out)) = (
                     self.cell_point.get_mut(first..last),
@@ -170,28 +181,15 @@ impl RangeImage {
                 ) else {
                     continue;
                 };
-                let column_winners = (c0..c1).map(|c| winners.get(c * rows + row));
-                for ((w, cp), px) in column_winners
+                for ((c, cp), px) in (c0..c1)
                     .zip(cell_point.iter_mut())
                     .zip(out.chunks_exact_mut(NC))
                 {
-                    let pi = w.copied().unwrap_or(NO_POINT);
-                    *cp = pi;
-                    let Some(p) = scan.points.get(pi as usize) else {
+                    let w = winners.get(c * rows + row).copied().unwrap_or(NO_POINT);
+                    *cp = w;
+                    if w == NO_POINT {
                         px.fill(0.0);
-                        continue;
-                    };
-                    px.copy_from_slice(&[
-                        p.x_m,
-                        p.y_m,
-                        p.z_m,
-                        p.intensity as f32,
-                        p.range_m,
-                        p.azimuth_deg,
-                        elevation_deg,
-                        1.0,
-                        p.stamp_ns.wrapping_sub(start_ns) as f32 * 1e-3,
-                    ]);
+                    }
                 }
             }
         }
