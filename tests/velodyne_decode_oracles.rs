@@ -176,7 +176,11 @@ fn fill_matches_brute_force_on_random_scans() {
     for case in 0..35 {
         let rows = [32, 16, 1, 0, 5][case % 5];
         // 36000 columns (the most allowed) once: its oracle is the slow part.
-        let cols = if case == 34 { 36000 } else { [1800, 1024, 360, 7, 1, 97][case % 6] };
+        let cols = if case == 34 {
+            36000
+        } else {
+            [1800, 1024, 360, 7, 1, 97][case % 6]
+        };
         let firings = [0, 1, 50, 400, 2500][rng.below(5) as usize];
         let scan = random_scan(&mut rng, rows, firings);
         let (point_cell, cell_point, data) = oracle(&scan, cols);
@@ -211,4 +215,23 @@ fn fill_matches_brute_force_on_random_scans() {
         strongest_ties > 20,
         "{strongest_ties} strongest-after-last wins"
     );
+}
+
+/// Fuzz `cdr` target (seek op): after a seek past the end, zero-byte reads (padding, an empty
+/// byte array) sliced out of range and panicked. They must fail like any other short read.
+#[test]
+fn cdr_zero_byte_read_after_seek_past_end_is_an_error() {
+    use labeler::recording::{CdrError, CdrReader};
+    let message = [0u8, 1, 0, 0, 7, 7];
+    let mut r = CdrReader::new(&message).unwrap();
+    r.seek(10);
+    assert!(matches!(r.bytes(0), Err(CdrError::Short { needed: 0, .. })));
+    assert!(matches!(r.align(1), Err(CdrError::Short { .. })));
+    assert!(r.u8().is_err());
+    assert_eq!(r.remaining(), 0);
+    // At the exact end a zero-byte read is still fine, and one byte more is not.
+    r.seek(2);
+    assert_eq!(r.bytes(0).unwrap(), &[] as &[u8]);
+    assert!(r.align(2).is_ok());
+    assert!(r.u8().is_err());
 }

@@ -252,7 +252,15 @@ impl<'a> CdrReader<'a> {
                 available,
             });
         }
-        let s = &self.payload[self.pos..self.pos + n];
+        // `get`, not indexing: after a seek past the end even a 0-byte read must fail, not panic.
+        let Some(s) = self.payload.get(self.pos..).and_then(|rest| rest.get(..n)) else {
+            return Err(CdrError::Short {
+                what,
+                offset: self.message_offset(),
+                needed: n,
+                available,
+            });
+        };
         self.pos += n;
         Ok(s)
     }
