@@ -345,6 +345,13 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
                 .corners()
                 .map(|c| to_lidar(row, [c[0], c[1], row.lidar_xyz_m[2]]));
             let inside = cs.iter().all(|c| cell_index(&spec, c[0], c[1]).is_some());
+            if std::env::var_os("ROADMAP_SIM_DEBUG").is_some() {
+                let q = to_lidar(row, [b.c[0], b.c[1], row.lidar_xyz_m[2]]);
+                eprintln!(
+                    "rotation {k}: truth vehicle at ({:.1}, {:.1}) m, {n} echoes, inside {inside}",
+                    q[0], q[1]
+                );
+            }
             if n < MIN_POINTS || !inside {
                 continue;
             }
