@@ -104,8 +104,14 @@ impl Odometry<'_> {
             *from = Some(to.max(from.unwrap_or(to)));
         };
         loop {
-            let s = self.speeds.get(self.next_speed).filter(|s| s.stamp_ns <= t_ns);
-            let w = self.yaw_rates.get(self.next_yaw_rate).filter(|w| w.stamp_ns <= t_ns);
+            let s = self
+                .speeds
+                .get(self.next_speed)
+                .filter(|s| s.stamp_ns <= t_ns);
+            let w = self
+                .yaw_rates
+                .get(self.next_yaw_rate)
+                .filter(|w| w.stamp_ns <= t_ns);
             match (s, w) {
                 (Some(s), w) if w.is_none_or(|w| s.stamp_ns <= w.stamp_ns) => {
                     dt(&mut self.ekf, &mut self.t_ns, s.stamp_ns);
@@ -125,12 +131,21 @@ impl Odometry<'_> {
 }
 
 /// Value of a time series at `t_ns` (linear between samples, held at the ends); None when empty.
-fn series_at<T>(items: &[T], t_ns: i64, stamp: impl Fn(&T) -> i64, value: impl Fn(&T) -> f64) -> Option<f64> {
+fn series_at<T>(
+    items: &[T],
+    t_ns: i64,
+    stamp: impl Fn(&T) -> i64,
+    value: impl Fn(&T) -> f64,
+) -> Option<f64> {
     let i = items.partition_point(|x| stamp(x) <= t_ns);
     match (i.checked_sub(1).and_then(|k| items.get(k)), items.get(i)) {
         (Some(a), Some(b)) => {
             let (ta, tb) = (stamp(a), stamp(b));
-            let w = if tb > ta { (t_ns - ta) as f64 / (tb - ta) as f64 } else { 0.0 };
+            let w = if tb > ta {
+                (t_ns - ta) as f64 / (tb - ta) as f64
+            } else {
+                0.0
+            };
             Some(value(a) + w * (value(b) - value(a)))
         }
         (Some(a), None) => Some(value(a)),
@@ -163,10 +178,14 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .iter()
         .map(|p| load_source(p).with_context(|| format!("cannot load model {}", p.display())))
         .collect::<anyhow::Result<_>>()?;
-    let rec = recording::open_with(&args.recording, &cfg.recording).with_context(|| shown.clone())?;
-    let inputs = motion::read_inputs(&rec, &cfg.motion, &cfg.vehicles, None).with_context(|| shown.clone())?;
+    let rec =
+        recording::open_with(&args.recording, &cfg.recording).with_context(|| shown.clone())?;
+    let inputs = motion::read_inputs(&rec, &cfg.motion, &cfg.vehicles, None)
+        .with_context(|| shown.clone())?;
     if inputs.speeds.is_empty() {
-        anyhow::bail!("{shown}: no speed messages (CAN or TwistStamped): the mapper's odometry needs them");
+        anyhow::bail!(
+            "{shown}: no speed messages (CAN or TwistStamped): the mapper's odometry needs them"
+        );
     }
     let lidar_in_base = inputs.extrinsics.lidar_in_base;
     let lidar_xy = [lidar_in_base.t[0], lidar_in_base.t[1]];
@@ -186,11 +205,15 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
 
     let grid_dir = args.out.join("roadgrid");
     let png_dir = args.out.join("png");
-    std::fs::create_dir_all(&grid_dir).with_context(|| format!("cannot create {}", grid_dir.display()))?;
+    std::fs::create_dir_all(&grid_dir)
+        .with_context(|| format!("cannot create {}", grid_dir.display()))?;
     if args.png {
-        std::fs::create_dir_all(&png_dir).with_context(|| format!("cannot create {}", png_dir.display()))?;
+        std::fs::create_dir_all(&png_dir)
+            .with_context(|| format!("cannot create {}", png_dir.display()))?;
     }
-    let mut csv = String::from("index,stamp_ns,odom_x_m,odom_y_m,odom_yaw_rad,points,objects,conflict_mean,file\n");
+    let mut csv = String::from(
+        "index,stamp_ns,odom_x_m,odom_y_m,odom_yaw_rad,points,objects,conflict_mean,file\n",
+    );
     let mut objects_jsonl = Vec::<u8>::new();
     let mut s = RoadmapSummary {
         recording: shown.clone(),
@@ -235,15 +258,30 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         let nc = velodyne::CHANNELS.len();
         let per_source: Vec<Vec<Mass>> = {
             use rayon::prelude::*;
-            sources.par_iter().map(|m| m.masses(&img.data, img.rows, img.cols, nc)).collect()
+            sources
+                .par_iter()
+                .map(|m| m.masses(&img.data, img.rows, img.cols, nc))
+                .collect()
         };
         let (fused, _conflict) = fuse_sources(&per_source);
         // Points to the scan-start LiDAR frame with the CAN speed and yaw rate at mid-scan.
         let mid = scan.start_ns + (scan.end_ns - scan.start_ns) / 2;
         let v = series_at(&inputs.speeds, mid, |x| x.stamp_ns, |x| x.speed_mps).unwrap_or(0.0);
-        let w = series_at(&inputs.yaw_rates, mid, |x| x.stamp_ns, |x| x.yaw_rate_rps).unwrap_or(0.0);
-        let sweep_s = scan.rpm.filter(|r| *r > 0.0).map_or(0.1, |r| 60.0 / r as f64);
-        motion::compensate_scan(Compensation::Ctrv, &scan, sweep_s, v, w, &lidar_in_base, &mut comp);
+        let w =
+            series_at(&inputs.yaw_rates, mid, |x| x.stamp_ns, |x| x.yaw_rate_rps).unwrap_or(0.0);
+        let sweep_s = scan
+            .rpm
+            .filter(|r| *r > 0.0)
+            .map_or(0.1, |r| 60.0 / r as f64);
+        motion::compensate_scan(
+            Compensation::Ctrv,
+            &scan,
+            sweep_s,
+            v,
+            w,
+            &lidar_in_base,
+            &mut comp,
+        );
         let points: Vec<GridPoint> = img
             .cell_point
             .iter()
@@ -251,7 +289,12 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             .filter(|(_, &k)| k != velodyne::NO_POINT)
             .map(|(c, &k)| {
                 let p = comp[k as usize];
-                GridPoint { x_m: p[0] as f32, y_m: p[1] as f32, z_m: p[2] as f32, mass: fused[c] }
+                GridPoint {
+                    x_m: p[0] as f32,
+                    y_m: p[1] as f32,
+                    z_m: p[2] as f32,
+                    mass: fused[c],
+                }
             })
             .collect();
         t_masses += t.elapsed().as_secs_f64();
@@ -269,14 +312,23 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         let file = format!("roadgrid/{name}.npy");
         let res = (|| -> anyhow::Result<()> {
             let path = args.out.join(&file);
-            mapper::write_road_grid_npy(&path, mapper.road_grid()).with_context(|| format!("cannot write {}", path.display()))?;
+            mapper::write_road_grid_npy(&path, mapper.road_grid())
+                .with_context(|| format!("cannot write {}", path.display()))?;
             if args.png {
                 let path = png_dir.join(format!("{name}.png"));
                 let img = mapper::road_grid_png(mapper.road_grid(), mapper.cluster_map());
-                crate::grid::write_png(&path, &img).with_context(|| format!("cannot write {}", path.display()))?;
+                crate::grid::write_png(&path, &img)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
             }
             for o in &report.objects {
-                serde_json::to_writer(&mut objects_jsonl, &ObjectLine { index, stamp_ns: scan.start_ns, object: o })?;
+                serde_json::to_writer(
+                    &mut objects_jsonl,
+                    &ObjectLine {
+                        index,
+                        stamp_ns: scan.start_ns,
+                        object: o,
+                    },
+                )?;
                 objects_jsonl.push(b'\n');
             }
             Ok(())
@@ -288,7 +340,13 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         }
         csv.push_str(&format!(
             "{index},{},{:.3},{:.3},{:.6},{},{},{:.6},{file}\n",
-            scan.start_ns, pose[0], pose[1], pose[2], report.points_used, report.objects.len(), report.conflict_mean
+            scan.start_ns,
+            pose[0],
+            pose[1],
+            pose[2],
+            report.points_used,
+            report.objects.len(),
+            report.conflict_mean
         ));
         s.mapped += 1;
         s.objects += report.objects.len() as u64;
@@ -310,8 +368,12 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     s.mean_conflict = sum_conflict / n;
     s.ms_per_scan_masses = t_masses * 1e3 / n;
     s.ms_per_scan_mapper = t_mapper * 1e3 / n;
-    dataset::write_atomic(&args.out.join("objects.jsonl"), |w| w.write_all(&objects_jsonl))?;
-    dataset::write_atomic(&args.out.join("roadmap.csv"), |w| w.write_all(csv.as_bytes()))?;
+    dataset::write_atomic(&args.out.join("objects.jsonl"), |w| {
+        w.write_all(&objects_jsonl)
+    })?;
+    dataset::write_atomic(&args.out.join("roadmap.csv"), |w| {
+        w.write_all(csv.as_bytes())
+    })?;
     let json = serde_json::to_vec_pretty(&serde_json::json!({
         "summary": &s,
         "mapper": mcfg,
@@ -322,11 +384,24 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     if ctx.json {
         println!("{}", serde_json::to_string(&s)?);
     } else {
-        println!("mapped       {} rotations ({} partial skipped) → {}", s.mapped, s.partial_rotations, s.out);
+        println!(
+            "mapped       {} rotations ({} partial skipped) → {}",
+            s.mapped, s.partial_rotations, s.out
+        );
         println!("models       {}", s.models.join(" ⊕ "));
-        println!("objects      {} ({:.2} per rotation)", s.objects, s.objects as f64 / n);
-        println!("points       {:.0} per rotation in the grid; mean conflict {:.4}", s.mean_points_used, s.mean_conflict);
-        println!("time         masses {:.1} ms, mapper {:.1} ms per rotation", s.ms_per_scan_masses, s.ms_per_scan_mapper);
+        println!(
+            "objects      {} ({:.2} per rotation)",
+            s.objects,
+            s.objects as f64 / n
+        );
+        println!(
+            "points       {:.0} per rotation in the grid; mean conflict {:.4}",
+            s.mean_points_used, s.mean_conflict
+        );
+        println!(
+            "time         masses {:.1} ms, mapper {:.1} ms per rotation",
+            s.ms_per_scan_masses, s.ms_per_scan_mapper
+        );
     }
     Ok(Outcome::from_lost(decoded.lost()))
 }
