@@ -15,26 +15,6 @@ pub const CHANNELS: [&str; 9] = [
     "time_offset_us",
 ];
 
-/// Channels per cell.
-const NC: usize = CHANNELS.len();
-
-/// Column-major winners of the last fill: working memory kept between fills, not part of
-/// the image (ignored by `==`).
-#[derive(Clone, Default)]
-struct Scratch(Vec<u32>);
-
-impl PartialEq for Scratch {
-    fn eq(&self, _: &Scratch) -> bool {
-        true
-    }
-}
-
-impl std::fmt::Debug for Scratch {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("..")
-    }
-}
-
 /// [`RangeImage::cell_point`] value of an empty cell.
 pub const NO_POINT: u32 = u32::MAX;
 
@@ -51,7 +31,6 @@ pub struct RangeImage {
     pub point_cell: Vec<(u16, u16)>,
     /// For each cell (row-major): index of the scan point shown there, or [`NO_POINT`].
     pub cell_point: Vec<u32>,
-    scratch: Scratch,
 }
 
 impl RangeImage {
@@ -66,7 +45,6 @@ impl RangeImage {
             data: Vec::new(),
             point_cell: Vec::new(),
             cell_point: Vec::new(),
-            scratch: Scratch::default(),
         };
         img.fill(scan, columns);
         img
@@ -74,28 +52,22 @@ impl RangeImage {
 
     /// [`RangeImage::from_scan`] into this image's buffers, reusing their memory: first
     /// touches of fresh pages dominate the cost of a new 2 MB image per scan.
-    ///
-    /// Points come in firing order (column by column) and the image is row-major, so the
-    /// winner of each cell is tracked in a column-major scratch: one firing's lasers hit two
-    /// adjacent cache lines there instead of 32 rows 7 KB apart. A winner's channels are
-    /// written at once (each point is read once); `cell_point` and the zeros of empty cells
-    /// come from the scratch at the end, so the 2 MB image is never cleared first.
     pub fn fill(&mut self, scan: &Scan, columns: usize) {
         let cols = columns.clamp(1, 36000);
         let rows = scan.row_elevation_deg.len().max(1);
+        let nc = CHANNELS.len();
         let cells = rows * cols;
         self.rows = rows;
         self.cols = cols;
-        let winners = &mut self.scratch.0;
-        winners.clear();
-        winners.resize(cells, NO_POINT);
+        let cell_point = &mut self.cell_point;
+        cell_point.clear();
+        cell_point.resize(cells, NO_POINT);
         let point_cell = &mut self.point_cell;
         point_cell.clear();
         point_cell.reserve(scan.points.len());
-        // Every cell is written below (winner or zeros): only grow, never clear.
         let data = &mut self.data;
-        data.truncate(cells * NC);
-        data.resize(cells * NC, 0.0);
+        data.clear();
+        data.resize(cells * nc, 0.0);
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
         // Column coordinate of an azimuth. Azimuth and cut are both in [0, 360): one branch
@@ -113,20 +85,20 @@ impl RangeImage {
         let elevation_deg: Vec<f32> = (0..rows)
             .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
             .collect();
+        // One pass: a winner writes its cell at once; a later winner overwrites it.
         for (i, p) in scan.points.iter().enumerate() {
             let u = u_of(p.azimuth_deg);
             let col = (u as u32 as usize).min(cols - 1);
             let row = (p.ring as usize).min(rows - 1);
             point_cell.push((row as u16, col as u16));
-            let Some(slot) = winners.get_mut(col * rows + row) else {
-                continue;
-            };
+            let cell = row * cols + col;
+            let centre = col as f32 + 0.5;
+            let current = cell_point[cell];
             // The holder's key is recomputed (same arithmetic) rather than kept: most cells
             // get one point, and a key buffer is another image-sized write per scan.
-            let wins = match scan.points.get(*slot as usize) {
+            let wins = match scan.points.get(current as usize) {
                 None => true,
                 Some(held) => {
-                    let centre = col as f32 + 0.5;
                     let key = (u - centre).abs();
                     let held_key = (u_of(held.azimuth_deg) - centre).abs();
                     // Points come in firing order, so an equal key keeps the earlier firing
@@ -141,9 +113,9 @@ impl RangeImage {
             if !wins {
                 continue;
             }
-            *slot = i as u32;
-            let o = (row * cols + col) * NC;
-            let Some(px) = data.get_mut(o..o + NC) else {
+            cell_point[cell] = i as u32;
+            let o = cell * nc;
+            let Some(px) = data.get_mut(o..o + nc) else {
                 continue;
             };
             px.copy_from_slice(&[
@@ -157,41 +129,6 @@ impl RangeImage {
                 1.0,
                 p.stamp_ns.wrapping_sub(scan.start_ns) as f32 * 1e-3,
             ]);
-        }
-        self.finish_cells();
-    }
-
-    /// `cell_point` (row-major) from the column-major scratch, and zeros in the cells no
-    /// point reached (they still hold the previous image).
-    fn finish_cells(&mut self) {
-        let (rows, cols) = (self.rows, self.cols);
-        self.cell_point.truncate(rows * cols);
-        self.cell_point.resize(rows * cols, NO_POINT);
-        let winners = &self.scratch.0;
-        // Tiles of columns: a tile's scratch (TILE × rows × 4 bytes) stays in L1 while its
-        // rows are written.
-        const TILE: usize = 64;
-        for c0 in (0..cols).step_by(TILE) {
-            let c1 = (c0 + TILE).min(cols);
-            for row in 0..rows {
-                let (first, last) = (row * cols + c0, row * cols + c1);
-                let (Some(cell_point), Some(out)) = (
-                    self.cell_point.get_mut(first..last),
-                    self.data.get_mut(first * NC..last * NC),
-                ) else {
-                    continue;
-                };
-                for ((c, cp), px) in (c0..c1)
-                    .zip(cell_point.iter_mut())
-                    .zip(out.chunks_exact_mut(NC))
-                {
-                    let w = winners.get(c * rows + row).copied().unwrap_or(NO_POINT);
-                    *cp = w;
-                    if w == NO_POINT {
-                        px.fill(0.0);
-                    }
-                }
-            }
         }
     }
 
