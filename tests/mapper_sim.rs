@@ -14,10 +14,13 @@ use std::io::Cursor;
 use labeler::evidential::mapper::{GridPoint, Mapper, MapperConfig};
 use labeler::evidential::odometry::ego_motion;
 use labeler::evidential::Mass;
-use labeler::sim::scene::Shape;
 use labeler::sim::truth::{self, CLASS_ROAD};
 use labeler::sim::{self, SimConfig};
 use rand::{Rng, SeedableRng};
+
+#[path = "common/traffic.rs"]
+mod traffic;
+use traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
 
 const SEED: u64 = 5;
 /// A truth vehicle counts when it has at least this many projected points in the scan.
@@ -26,91 +29,6 @@ const MIN_POINTS: usize = 30;
 const WARM_UP: usize = 3;
 const DRIVE_S: f64 = 3.5;
 const TRAFFIC_ADVANCE_S: f64 = 3.5;
-
-fn rot(q: [f64; 4]) -> [[f64; 3]; 3] {
-    let [x, y, z, w] = q;
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - z * w),
-            2.0 * (x * z + y * w),
-        ],
-        [
-            2.0 * (x * y + z * w),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - x * w),
-        ],
-        [
-            2.0 * (x * z - y * w),
-            2.0 * (y * z + x * w),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
-}
-
-/// Map → LiDAR frame at the scan start: Rᵀ (p − t).
-fn to_lidar(row: &truth::ScanTruthRow, p: [f64; 3]) -> [f64; 3] {
-    let r = rot(row.lidar_quat_xyzw);
-    let d = [
-        p[0] - row.lidar_xyz_m[0],
-        p[1] - row.lidar_xyz_m[1],
-        p[2] - row.lidar_xyz_m[2],
-    ];
-    std::array::from_fn(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
-}
-
-/// A truth vehicle box: centre, (cos, sin) of its yaw and half sizes (map frame).
-#[derive(Clone, Copy)]
-struct BoxMap {
-    c: [f64; 2],
-    cos: f64,
-    sin: f64,
-    hx: f64,
-    hy: f64,
-}
-
-impl BoxMap {
-    fn contains(&self, p: [f64; 2], margin: f64) -> bool {
-        let (dx, dy) = (p[0] - self.c[0], p[1] - self.c[1]);
-        let u = self.cos * dx + self.sin * dy;
-        let v = -self.sin * dx + self.cos * dy;
-        u.abs() <= self.hx + margin && v.abs() <= self.hy + margin
-    }
-
-    fn corners(&self) -> [[f64; 2]; 4] {
-        [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)].map(|(a, b)| {
-            let (u, v) = (a * self.hx, b * self.hy);
-            [
-                self.c[0] + self.cos * u - self.sin * v,
-                self.c[1] + self.sin * u + self.cos * v,
-            ]
-        })
-    }
-}
-
-fn vehicle_boxes(world: &sim::World, t_s: f64) -> Vec<BoxMap> {
-    world
-        .traffic
-        .prims(t_s, &world.scene)
-        .iter()
-        .filter_map(|p| match p.shape {
-            Shape::Box {
-                c,
-                cos,
-                sin,
-                hx,
-                hy,
-            } => Some(BoxMap {
-                c,
-                cos,
-                sin,
-                hx,
-                hy,
-            }),
-            _ => None,
-        })
-        .collect()
-}
 
 struct Outcome {
     truth_vehicles: usize,
@@ -228,15 +146,6 @@ fn run(
         out.crossed_road_kept += usize::from(m.road > m.not_road);
     }
     out
-}
-
-/// LiDAR frame (x, y on the sensor plane) → map (x, y) at the scan start.
-fn lidar_to_map_xy(row: &truth::ScanTruthRow, p: [f64; 2]) -> [f64; 2] {
-    let r = rot(row.lidar_quat_xyzw);
-    [
-        row.lidar_xyz_m[0] + r[0][0] * p[0] + r[0][1] * p[1],
-        row.lidar_xyz_m[1] + r[1][0] * p[0] + r[1][1] * p[1],
-    ]
 }
 
 #[test]

@@ -19,10 +19,13 @@ use assert_cmd::Command;
 use labeler::dataset::npy::read_npy_f32;
 use labeler::evidential::features::FeatureSet;
 use labeler::evidential::mapper::{cell_index, MapperConfig};
-use labeler::sim::scene::Shape;
 use labeler::sim::truth;
 use labeler::sim::{self, SimConfig};
 use serde_json::Value;
+
+#[path = "common/traffic.rs"]
+mod traffic;
+use traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
 
 const SEED: u64 = 5;
 /// A truth vehicle counts when it has at least this many truth echoes in the rotation.
@@ -49,100 +52,6 @@ fn ok_json(c: &mut Command) -> Value {
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().last().unwrap_or_default();
     serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
-
-fn rot(q: [f64; 4]) -> [[f64; 3]; 3] {
-    let [x, y, z, w] = q;
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - z * w),
-            2.0 * (x * z + y * w),
-        ],
-        [
-            2.0 * (x * y + z * w),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - x * w),
-        ],
-        [
-            2.0 * (x * z - y * w),
-            2.0 * (y * z + x * w),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
-}
-
-/// Map → LiDAR frame at the scan start: Rᵀ (p − t).
-fn to_lidar(row: &truth::ScanTruthRow, p: [f64; 3]) -> [f64; 3] {
-    let r = rot(row.lidar_quat_xyzw);
-    let d = [
-        p[0] - row.lidar_xyz_m[0],
-        p[1] - row.lidar_xyz_m[1],
-        p[2] - row.lidar_xyz_m[2],
-    ];
-    std::array::from_fn(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
-}
-
-/// LiDAR frame (x, y on the sensor plane) → map (x, y) at the scan start.
-fn lidar_to_map_xy(row: &truth::ScanTruthRow, p: [f64; 2]) -> [f64; 2] {
-    let r = rot(row.lidar_quat_xyzw);
-    [
-        row.lidar_xyz_m[0] + r[0][0] * p[0] + r[0][1] * p[1],
-        row.lidar_xyz_m[1] + r[1][0] * p[0] + r[1][1] * p[1],
-    ]
-}
-
-/// A truth vehicle box: centre, (cos, sin) of its yaw and half sizes (map frame).
-#[derive(Clone, Copy)]
-struct BoxMap {
-    c: [f64; 2],
-    cos: f64,
-    sin: f64,
-    hx: f64,
-    hy: f64,
-}
-
-impl BoxMap {
-    fn contains(&self, p: [f64; 2], margin: f64) -> bool {
-        let (dx, dy) = (p[0] - self.c[0], p[1] - self.c[1]);
-        let u = self.cos * dx + self.sin * dy;
-        let v = -self.sin * dx + self.cos * dy;
-        u.abs() <= self.hx + margin && v.abs() <= self.hy + margin
-    }
-
-    fn corners(&self) -> [[f64; 2]; 4] {
-        [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)].map(|(a, b)| {
-            let (u, v) = (a * self.hx, b * self.hy);
-            [
-                self.c[0] + self.cos * u - self.sin * v,
-                self.c[1] + self.sin * u + self.cos * v,
-            ]
-        })
-    }
-}
-
-fn vehicle_boxes(world: &sim::World, t_s: f64) -> Vec<BoxMap> {
-    world
-        .traffic
-        .prims(t_s, &world.scene)
-        .iter()
-        .filter_map(|p| match p.shape {
-            Shape::Box {
-                c,
-                cos,
-                sin,
-                hx,
-                hy,
-            } => Some(BoxMap {
-                c,
-                cos,
-                sin,
-                hx,
-                hy,
-            }),
-            _ => None,
-        })
-        .collect()
 }
 
 /// Write the drive as `labeler simulate` does (map, DBC, bag, truth), with the traffic advanced.

@@ -16,6 +16,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::fusion::LogCommonality;
 use super::mass::Mass;
 use super::odometry::OdometryConfig;
 use crate::grid::GridSpec;
@@ -350,34 +351,12 @@ impl LogCommonalityHistogram {
 
     /// Dempster combination of the cell's points (vacuous without points).
     pub fn cell_mass(&self, i: usize) -> Mass {
-        mass_from_log_commonalities(self.ln_q_road[i], self.ln_q_not_road[i], self.ln_q_omega[i])
-    }
-}
-
-/// Normalised mass from summed log-commonalities: Q = exp(Σ ln Q) (scaled by the largest, which
-/// normalisation cancels, so hundreds of points do not underflow), m*(R) = Q(R) − Q(Ω),
-/// m*(¬R) = Q(¬R) − Q(Ω), m*(Ω) = Q(Ω), then divided by their sum (= 1 − m*(∅)). Total
-/// conflict (Q(R) = Q(¬R) = 0) gives the vacuous mass, as [`super::combine`] does.
-pub fn mass_from_log_commonalities(ln_q_road: f64, ln_q_not_road: f64, ln_q_omega: f64) -> Mass {
-    let top = ln_q_road.max(ln_q_not_road).max(ln_q_omega);
-    if !top.is_finite() {
-        return Mass::VACUOUS;
-    }
-    let (qr, qn, qo) = (
-        (ln_q_road - top).exp(),
-        (ln_q_not_road - top).exp(),
-        (ln_q_omega - top).exp(),
-    );
-    let r = (qr - qo).max(0.0);
-    let n = (qn - qo).max(0.0);
-    let s = r + n + qo;
-    if s.is_nan() || s <= 0.0 {
-        return Mass::VACUOUS;
-    }
-    Mass {
-        road: r / s,
-        not_road: n / s,
-        omega: qo / s,
+        let sums = LogCommonality {
+            road: self.ln_q_road[i],
+            not_road: self.ln_q_not_road[i],
+            omega: self.ln_q_omega[i],
+        };
+        sums.to_mass().0
     }
 }
 
