@@ -17,6 +17,9 @@ pub struct LaserCalibration {
     pub vert_offset_m: f64,
     /// Horizontal offset of the laser origin, metres (ROS `horiz_offset_correction`).
     pub horiz_offset_m: f64,
+    /// Two-point distance correction (ROS `dist_correction_x`, `dist_correction_y`, metres),
+    /// applied when the file sets `two_pt_correction_available: true`, as the ROS driver does.
+    pub two_point_m: Option<(f64, f64)>,
 }
 
 /// Calibration of one sensor, indexed by laser id.
@@ -83,6 +86,7 @@ fn laser(elevation_deg: f64, rot_deg: f64) -> LaserCalibration {
         dist_correction_m: 0.0,
         vert_offset_m: 0.0,
         horiz_offset_m: 0.0,
+        two_point_m: None,
     }
 }
 
@@ -109,6 +113,8 @@ struct RosLaser {
     vert_offset_correction: f64,
     #[serde(default)]
     horiz_offset_correction: f64,
+    #[serde(default)]
+    two_pt_correction_available: bool,
 }
 
 impl Calibration {
@@ -142,8 +148,10 @@ impl Calibration {
 
     /// Parse a ROS `velodyne_pointcloud` calibration file (angles in radians, lengths in
     /// metres). `distance_resolution` defaults to 0.002 m as in the ROS driver. The two-point
-    /// distance correction (`dist_correction_x/y`, `focal_*`) is not applied: a file whose
-    /// x/y corrections differ from `dist_correction` is rejected rather than decoded wrongly.
+    /// distance correction (`dist_correction_x/y`) is applied to the lasers that set
+    /// `two_pt_correction_available: true`, as in the ROS driver. A laser whose x/y corrections
+    /// differ from `dist_correction` without that flag is rejected: the ROS driver would drop
+    /// them silently, and which was meant cannot be told. `focal_*` (intensity) is ignored.
     pub fn from_ros_yaml(text: &str) -> Result<Calibration, VelodyneError> {
         let file: RosFile = serde_saphyr::from_str(text)
             .map_err(|e| VelodyneError::CalibrationYaml(e.to_string()))?;
@@ -167,6 +175,8 @@ impl Calibration {
                 l.rot_correction,
                 l.vert_correction,
                 l.dist_correction,
+                l.dist_correction_x,
+                l.dist_correction_y,
                 l.vert_offset_correction,
                 l.horiz_offset_correction,
             ];
@@ -184,12 +194,11 @@ impl Calibration {
                     l.laser_id, l.vert_correction, l.rot_correction
                 )));
             }
-            let two_point = (l.dist_correction_x != 0.0
-                && l.dist_correction_x != l.dist_correction)
+            let differs = (l.dist_correction_x != 0.0 && l.dist_correction_x != l.dist_correction)
                 || (l.dist_correction_y != 0.0 && l.dist_correction_y != l.dist_correction);
-            if two_point {
+            if differs && !l.two_pt_correction_available {
                 return Err(VelodyneError::Calibration(format!(
-                    "laser_id {}: two-point distance correction (dist_correction_x {}, _y {} vs dist_correction {}) is not supported",
+                    "laser_id {}: dist_correction_x {} / dist_correction_y {} differ from dist_correction {} but two_pt_correction_available is not true; set it to apply the two-point correction (as the ROS driver requires), or remove the x/y values",
                     l.laser_id, l.dist_correction_x, l.dist_correction_y, l.dist_correction
                 )));
             }
@@ -211,6 +220,9 @@ impl Calibration {
                 dist_correction_m: l.dist_correction,
                 vert_offset_m: l.vert_offset_correction,
                 horiz_offset_m: l.horiz_offset_correction,
+                two_point_m: l
+                    .two_pt_correction_available
+                    .then_some((l.dist_correction_x, l.dist_correction_y)),
             });
         }
         // Ids are unique and in 0..n, so every slot is filled.

@@ -11,26 +11,47 @@ const CDEG_TO_RAD: f32 = std::f32::consts::PI / 18000.0;
 /// the previous step is used instead. 10° per block would be > 15 000 RPM.
 const MAX_BLOCK_STEP_CDEG: u16 = 1000;
 
-/// Everything a channel's points need, indexed by channel: one table read per point.
+/// Per-channel tables, one array per quantity: a firing's 32 channels are computed lane by
+/// lane over fixed-size arrays, which the compiler vectorises.
 #[derive(Debug, Clone, Copy, Default)]
-struct Channel {
+struct Channels {
     /// Firing time inside the block / block duration.
-    frac: f32,
-    cos_vert: f32,
-    sin_vert: f32,
-    rot_cdeg: f32,
-    dist_correction_m: f32,
-    vert_offset_m: f32,
-    horiz_offset_m: f32,
-    laser_id: u8,
-    ring: u8,
+    frac: [f32; CHANNELS],
+    cos_vert: [f32; CHANNELS],
+    sin_vert: [f32; CHANNELS],
+    rot_cdeg: [f32; CHANNELS],
+    /// cos and sin of −rot_correction.
+    cos_rot: [f32; CHANNELS],
+    sin_rot: [f32; CHANNELS],
+    dist_correction_m: [f32; CHANNELS],
+    vert_offset_m: [f32; CHANNELS],
+    horiz_offset_m: [f32; CHANNELS],
+    laser_id: [u8; CHANNELS],
+    ring: [u8; CHANNELS],
+    /// Two-point correction (ROS `dist_correction_x`, `_y`), metres; a laser without it has
+    /// both equal to `dist_correction_m`, which makes the correction 0.
+    dist_correction_x_m: [f32; CHANNELS],
+    dist_correction_y_m: [f32; CHANNELS],
+}
+
+/// One block's channels after calibration, lane by lane.
+#[derive(Clone)]
+struct Lanes {
+    x_m: [f32; CHANNELS],
+    y_m: [f32; CHANNELS],
+    z_m: [f32; CHANNELS],
+    range_m: [f32; CHANNELS],
+    azimuth_deg: [f32; CHANNELS],
+    intensity: [u8; CHANNELS],
+    /// A return inside the range limits.
+    valid: [bool; CHANNELS],
 }
 
 /// Precomputed tables for one model + calibration + range filter.
 #[derive(Debug, Clone)]
 pub(crate) struct Decoder {
     pub(crate) model: Model,
-    channels: [Channel; CHANNELS],
+    channels: Channels,
     /// Elevation of each row, degrees, row 0 highest.
     pub(crate) row_elevation_deg: Vec<f32>,
     /// Firing time of (firing index, channel) after the packet stamp, ns.
@@ -43,6 +64,8 @@ pub(crate) struct Decoder {
     filter: ReturnFilter,
     /// cos, sin of every 0.01° step (fixed size: indexing needs no bounds check).
     trig: Box<[(f32, f32); 36000]>,
+    /// Some laser has a two-point distance correction.
+    two_point: bool,
 }
 
 /// Packet stamp in ns since the epoch: the recorder stamp gives the hour, the sensor the µs
@@ -79,27 +102,33 @@ impl Decoder {
             .iter()
             .map(|&l| calibration.lasers[l].vert_correction_rad.to_degrees() as f32)
             .collect();
-        let mut channels = [Channel::default(); CHANNELS];
+        let mut c = Channels::default();
         let mut max_rot_cdeg = 0f32;
-        for (ch, c) in channels.iter_mut().enumerate() {
+        for ch in 0..CHANNELS {
             let laser_id = model.laser_of_channel(ch);
-            let frac = (model.channel_offset_us(ch) / model.block_duration_us()) as f32;
+            c.frac[ch] = (model.channel_offset_us(ch) / model.block_duration_us()) as f32;
+            c.cos_rot[ch] = 1.0;
             let Some(l) = calibration.lasers.get(laser_id) else {
                 continue;
             };
-            *c = Channel {
-                frac,
-                cos_vert: l.vert_correction_rad.cos() as f32,
-                sin_vert: l.vert_correction_rad.sin() as f32,
-                rot_cdeg: (l.rot_correction_rad.to_degrees() * 100.0) as f32,
-                dist_correction_m: l.dist_correction_m as f32,
-                vert_offset_m: l.vert_offset_m as f32,
-                horiz_offset_m: l.horiz_offset_m as f32,
-                laser_id: laser_id as u8,
-                ring: ring_of_laser.get(laser_id).copied().unwrap_or(0),
-            };
-            max_rot_cdeg = max_rot_cdeg.max(c.rot_cdeg.abs());
+            c.cos_vert[ch] = l.vert_correction_rad.cos() as f32;
+            c.sin_vert[ch] = l.vert_correction_rad.sin() as f32;
+            c.rot_cdeg[ch] = (l.rot_correction_rad.to_degrees() * 100.0) as f32;
+            c.cos_rot[ch] = l.rot_correction_rad.cos() as f32;
+            c.sin_rot[ch] = -l.rot_correction_rad.sin() as f32;
+            c.dist_correction_m[ch] = l.dist_correction_m as f32;
+            c.vert_offset_m[ch] = l.vert_offset_m as f32;
+            c.horiz_offset_m[ch] = l.horiz_offset_m as f32;
+            let (dx, dy) = l
+                .two_point_m
+                .unwrap_or((l.dist_correction_m, l.dist_correction_m));
+            c.dist_correction_x_m[ch] = dx as f32;
+            c.dist_correction_y_m[ch] = dy as f32;
+            c.laser_id[ch] = laser_id as u8;
+            c.ring[ch] = ring_of_laser.get(laser_id).copied().unwrap_or(0);
+            max_rot_cdeg = max_rot_cdeg.max(c.rot_cdeg[ch].abs());
         }
+        let channels = c;
         let mut offset_ns = [[0i64; CHANNELS]; BLOCKS];
         for (firing, row) in offset_ns.iter_mut().enumerate() {
             for (ch, o) in row.iter_mut().enumerate() {
@@ -124,6 +153,7 @@ impl Decoder {
             max_range_m: max_range_m as f32,
             filter,
             trig,
+            two_point: calibration.lasers.iter().any(|l| l.two_point_m.is_some()),
         }
     }
 
@@ -159,6 +189,25 @@ impl Decoder {
         p: &RawPacket,
         packet_stamp_ns: i64,
         out: &mut Vec<Point>,
+        on_block: impl FnMut(u8),
+    ) {
+        // Two code paths, chosen once per packet: the rare two-point correction would
+        // otherwise keep the common path from staying in registers.
+        if self.two_point {
+            self.decode_with::<true>(p, packet_stamp_ns, out, on_block)
+        } else {
+            self.decode_with::<false>(p, packet_stamp_ns, out, on_block)
+        }
+    }
+
+    // Lane-indexed loops over several parallel per-channel arrays read better with an index.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn decode_with<const TWO_POINT: bool>(
+        &self,
+        p: &RawPacket,
+        packet_stamp_ns: i64,
+        out: &mut Vec<Point>,
         mut on_block: impl FnMut(u8),
     ) {
         let mode = p.return_mode();
@@ -171,40 +220,69 @@ impl Decoder {
         out.reserve(BLOCKS * CHANNELS);
         // Far from the ends of i64, so adding a firing offset (< 2 ms) cannot overflow.
         let packet_stamp_ns = packet_stamp_ns.clamp(i64::MIN / 2, i64::MAX / 2);
+        // Scratch for one firing, reused across its blocks (one clear per packet).
+        let (mut l, mut l2) = (EMPTY_LANES, EMPTY_LANES);
+        // Dual: one firing's points and the block each came from.
+        let mut buf = [EMPTY_POINT; CHANNELS * 2];
+        let mut from = [0u8; CHANNELS * 2];
         for b in (0..BLOCKS).step_by(step) {
-            let az_cdeg = p.azimuth_cdeg(b) as f32;
+            let az_cdeg = p.azimuth_cdeg(b);
             let step_cdeg = steps[b] as f32;
             let firing = b / step;
             let offsets = &self.offset_ns[firing];
-            // Dual: the last-return block and its strongest-return partner.
-            let blocks = [p.block(b), p.block((b + 1).min(BLOCKS - 1))];
-            for (ch, c) in self.channels.iter().enumerate() {
-                let az = az_cdeg + step_cdeg * c.frac;
-                let stamp_ns = packet_stamp_ns + offsets[ch];
-                if step == 1 {
-                    if self.push_point(blocks[0], ch, c, az, stamp_ns, single_flag, out) {
-                        on_block(b as u8);
-                    }
-                } else {
-                    let last = distance_raw(blocks[0], ch);
-                    let strongest = distance_raw(blocks[1], ch);
-                    const BOTH: u8 = RETURN_LAST | RETURN_STRONGEST;
+            let mut n = 0usize;
+            if step == 1 {
+                self.lanes::<TWO_POINT>(p.block(b), az_cdeg, step_cdeg, &mut l);
+                out.reserve(CHANNELS);
+                let len = out.len();
+                let spare = &mut out.spare_capacity_mut()[..CHANNELS];
+                // Every lane is written, the count advances only past kept ones: no branch.
+                for ch in 0..CHANNELS {
+                    let point = self.point(&l, ch, packet_stamp_ns + offsets[ch], single_flag);
+                    spare[n & (CHANNELS - 1)].write(point);
+                    n += l.valid[ch] as usize;
+                }
+                // SAFETY: n ≤ CHANNELS, and the n slots after len were written above.
+                unsafe { out.set_len(len + n) };
+                for _ in 0..n {
+                    on_block(b as u8);
+                }
+            } else {
+                // Dual: the last-return block and its strongest-return partner.
+                let (last_block, strongest_block) = (p.block(b), p.block((b + 1).min(BLOCKS - 1)));
+                self.lanes::<TWO_POINT>(last_block, az_cdeg, step_cdeg, &mut l);
+                self.lanes::<TWO_POINT>(strongest_block, az_cdeg, step_cdeg, &mut l2);
+                let (last, strongest) = (&l, &l2);
+                const BOTH: u8 = RETURN_LAST | RETURN_STRONGEST;
+                for ch in 0..CHANNELS {
+                    let (dl, ds) = (
+                        distance_raw(last_block, ch),
+                        distance_raw(strongest_block, ch),
+                    );
+                    let stamp_ns = packet_stamp_ns + offsets[ch];
                     // A firing's only valid return, or two identical ones, is one point flagged
                     // both (from the last-return block when it has it), as nebula does.
-                    let (first, second) = if last == strongest || strongest == 0 {
-                        ((0, BOTH), None)
-                    } else if last == 0 {
-                        ((1, BOTH), None)
+                    let (first, second) = if dl == ds || ds == 0 {
+                        ((last, 0, BOTH), None)
+                    } else if dl == 0 {
+                        ((strongest, 1, BOTH), None)
                     } else {
-                        ((0, RETURN_LAST), Some((1, RETURN_STRONGEST)))
+                        (
+                            (last, 0, RETURN_LAST),
+                            Some((strongest, 1, RETURN_STRONGEST)),
+                        )
                     };
-                    for (k, flags) in std::iter::once(first).chain(second) {
-                        if self.keep(flags)
-                            && self.push_point(blocks[k], ch, c, az, stamp_ns, flags, out)
-                        {
-                            on_block((b + k) as u8);
+                    for (lanes, k, flags) in std::iter::once(first).chain(second) {
+                        if lanes.valid[ch] && self.keep(flags) {
+                            buf[n] = self.point(lanes, ch, stamp_ns, flags);
+                            from[n] = k;
+                            n += 1;
                         }
                     }
+                }
+                out.extend_from_slice(&buf[..n]);
+                for &k in &from[..n] {
+                    on_block(b as u8 + k);
                 }
             }
         }
@@ -219,57 +297,124 @@ impl Decoder {
         }
     }
 
-    /// Appends the point when it has a return inside the range limits; true when it did.
-    #[allow(clippy::too_many_arguments)]
+    /// Calibrate one block's 32 channels fired at block azimuth `az_cdeg`, advancing
+    /// `step_cdeg` per block, into `l`. Straight-line array code: every lane is computed,
+    /// kept or not, and the loop vectorises.
     #[inline(always)]
-    fn push_point(
+    fn lanes<const TWO_POINT: bool>(
         &self,
         block: &[u8; BLOCK_LEN],
-        ch: usize,
-        c: &Channel,
-        firing_az_cdeg: f32,
-        stamp_ns: i64,
-        flags: u8,
-        out: &mut Vec<Point>,
-    ) -> bool {
-        let raw = distance_raw(block, ch);
-        if raw == 0 {
-            return false;
+        az_cdeg: u16,
+        step_cdeg: f32,
+        l: &mut Lanes,
+    ) {
+        let c = &self.channels;
+        let mut raw = [0u16; CHANNELS];
+        for ch in 0..CHANNELS {
+            raw[ch] = distance_raw(block, ch);
+            l.intensity[ch] = block[4 + ch * 3 + 2];
         }
-        let d = raw as f32 * self.distance_resolution_m + c.dist_correction_m;
-        if !(d > self.min_range_m && d < self.max_range_m) {
-            return false;
+        let az_block = az_cdeg as f32;
+        // cos and sin of block azimuth + interpolation − rot_correction by angle addition. The
+        // block azimuth is a whole 0.01° step (exact from the table); the interpolation angle
+        // is below 10° (larger steps are not trusted), where the series to the fifth power is
+        // exact to 3e-8.
+        let (cb, sb) = self.trig[(az_cdeg as usize).min(35999)];
+        let mut cos_sin = [(0f32, 0f32); CHANNELS];
+        for ch in 0..CHANNELS {
+            let d = raw[ch] as f32 * self.distance_resolution_m + c.dist_correction_m[ch];
+            l.valid[ch] = raw[ch] != 0 && d > self.min_range_m && d < self.max_range_m;
+            // Interpolation inside the block, 0.01°.
+            let e_cdeg = step_cdeg * c.frac[ch];
+            // Azimuth exactly as the assembler and range image expect it: firing azimuth
+            // interpolated inside the block, minus the laser's rot_correction, wrapped.
+            let mut az = az_block + e_cdeg - c.rot_cdeg[ch];
+            az = if az < 0.0 { az + 36000.0 } else { az };
+            az = if az >= 36000.0 { az - 36000.0 } else { az };
+            let e = e_cdeg * CDEG_TO_RAD;
+            let e2 = e * e;
+            let ce = 1.0 - e2 * (0.5 - e2 * (1.0 / 24.0));
+            let se = e * (1.0 - e2 * ((1.0 / 6.0) - e2 * (1.0 / 120.0)));
+            let (cr, sr) = (c.cos_rot[ch], c.sin_rot[ch]);
+            let (c1, s1) = (cb * cr - sb * sr, sb * cr + cb * sr);
+            let (cos, sin) = (c1 * ce - s1 * se, s1 * ce + c1 * se);
+            cos_sin[ch] = (cos, sin);
+            let xy = d * c.cos_vert[ch] - c.vert_offset_m[ch] * c.sin_vert[ch];
+            l.x_m[ch] = xy * cos + c.horiz_offset_m[ch] * sin;
+            l.y_m[ch] = -xy * sin + c.horiz_offset_m[ch] * cos;
+            l.z_m[ch] = d * c.sin_vert[ch] + c.vert_offset_m[ch] * c.cos_vert[ch];
+            l.range_m[ch] = d;
+            l.azimuth_deg[ch] = az / 100.0;
         }
-        let mut az = firing_az_cdeg - c.rot_cdeg;
-        if az < 0.0 {
-            az += 36000.0;
+        if TWO_POINT {
+            self.two_point_correction(l, &cos_sin);
         }
-        if az >= 36000.0 {
-            az -= 36000.0;
+    }
+
+    /// The ROS driver's two-point distance correction (HDL-64E manual): the distance used for
+    /// each axis is corrected linearly in that axis' absolute coordinate, between 2.4 m (x in
+    /// the ROS driver's frame, our −y) or 1.93 m (its y, our x) and 25.04 m; z uses the y
+    /// (our x) distance, as the manual does. The range channel keeps the one-point distance.
+    #[allow(clippy::needless_range_loop)]
+    fn two_point_correction(&self, l: &mut Lanes, cos_sin: &[(f32, f32); CHANNELS]) {
+        let c = &self.channels;
+        for ch in 0..CHANNELS {
+            let (cos, sin) = cos_sin[ch];
+            let (d, dc) = (l.range_m[ch], c.dist_correction_m[ch]);
+            let (dcx, dcy) = (c.dist_correction_x_m[ch], c.dist_correction_y_m[ch]);
+            // |x| and |y| in the ROS driver's frame from the one-point distance.
+            let (ros_x, ros_y) = (l.y_m[ch].abs(), l.x_m[ch].abs());
+            let corr_x = (dc - dcx) * (ros_x - 2.4) / (25.04 - 2.4) + dcx - dc;
+            let corr_y = (dc - dcy) * (ros_y - 1.93) / (25.04 - 1.93) + dcy - dc;
+            let (cv, sv) = (c.cos_vert[ch], c.sin_vert[ch]);
+            let (vo, ho) = (c.vert_offset_m[ch], c.horiz_offset_m[ch]);
+            let xy_x = (d + corr_x) * cv - vo * sv;
+            let xy_y = (d + corr_y) * cv - vo * sv;
+            l.x_m[ch] = xy_y * cos + ho * sin;
+            l.y_m[ch] = -xy_x * sin + ho * cos;
+            l.z_m[ch] = (d + corr_y) * sv + vo * cv;
         }
-        // Via u32: a float to 64-bit unsigned conversion is several instructions.
-        let i = (az as u32).min(35999) as usize;
-        let f = (az - i as f32) * CDEG_TO_RAD;
-        let (c0, s0) = self.trig[i];
-        // First-order step from the table entry: error below 1e-8.
-        let cos = c0 - f * s0;
-        let sin = s0 + f * c0;
-        let xy = d * c.cos_vert - c.vert_offset_m * c.sin_vert;
-        out.push(Point {
-            x_m: xy * cos + c.horiz_offset_m * sin,
-            y_m: -xy * sin + c.horiz_offset_m * cos,
-            z_m: d * c.sin_vert + c.vert_offset_m * c.cos_vert,
-            range_m: d,
-            azimuth_deg: az / 100.0,
+    }
+
+    #[inline(always)]
+    fn point(&self, l: &Lanes, ch: usize, stamp_ns: i64, flags: u8) -> Point {
+        Point {
+            x_m: l.x_m[ch],
+            y_m: l.y_m[ch],
+            z_m: l.z_m[ch],
+            range_m: l.range_m[ch],
+            azimuth_deg: l.azimuth_deg[ch],
             stamp_ns,
-            intensity: block[4 + ch * 3 + 2],
-            laser_id: c.laser_id,
-            ring: c.ring,
+            intensity: l.intensity[ch],
+            laser_id: self.channels.laser_id[ch],
+            ring: self.channels.ring[ch],
             returns: flags,
-        });
-        true
+        }
     }
 }
+
+const EMPTY_LANES: Lanes = Lanes {
+    x_m: [0.0; CHANNELS],
+    y_m: [0.0; CHANNELS],
+    z_m: [0.0; CHANNELS],
+    range_m: [0.0; CHANNELS],
+    azimuth_deg: [0.0; CHANNELS],
+    intensity: [0; CHANNELS],
+    valid: [false; CHANNELS],
+};
+
+const EMPTY_POINT: Point = Point {
+    x_m: 0.0,
+    y_m: 0.0,
+    z_m: 0.0,
+    range_m: 0.0,
+    azimuth_deg: 0.0,
+    stamp_ns: 0,
+    intensity: 0,
+    laser_id: 0,
+    ring: 0,
+    returns: 0,
+};
 
 /// Raw distance of channel `ch` (< 32) in one block's bytes; the index stays provably inside
 /// the block, so no per-point bounds check.

@@ -59,15 +59,22 @@ impl RangeImage {
         let cells = rows * cols;
         self.rows = rows;
         self.cols = cols;
-        let cell_point = &mut self.cell_point;
-        cell_point.clear();
-        cell_point.resize(cells, NO_POINT);
-        let point_cell = &mut self.point_cell;
-        point_cell.clear();
-        point_cell.reserve(scan.points.len());
+        // Plain slices below (not the Vecs inside self): their lengths stay in registers
+        // instead of being reloaded after every store.
+        self.cell_point.clear();
+        self.cell_point.resize(cells, NO_POINT);
+        let cell_point = &mut self.cell_point[..];
+        self.point_cell.clear();
+        self.point_cell.resize(scan.points.len(), (0, 0));
+        let point_cell = &mut self.point_cell[..];
         let data = &mut self.data;
-        data.clear();
-        data.resize(cells * nc, 0.0);
+        // A reused buffer of the same shape is not cleared: every won cell is overwritten
+        // whole below, and only the empty cells are zeroed after the pass (a few percent).
+        let reused = data.len() == cells * nc;
+        if !reused {
+            data.clear();
+            data.resize(cells * nc, 0.0);
+        }
         let cut = scan.cut_azimuth_deg as f32;
         let per_deg = cols as f32 / 360.0;
         // Column coordinate of an azimuth. Azimuth and cut are both in [0, 360): one branch
@@ -85,12 +92,13 @@ impl RangeImage {
         let elevation_deg: Vec<f32> = (0..rows)
             .map(|r| scan.row_elevation_deg.get(r).copied().unwrap_or(0.0))
             .collect();
+        let (pixels, _) = data.as_chunks_mut::<{ CHANNELS.len() }>();
         // One pass: a winner writes its cell at once; a later winner overwrites it.
-        for (i, p) in scan.points.iter().enumerate() {
+        for (i, (p, slot)) in scan.points.iter().zip(point_cell.iter_mut()).enumerate() {
             let u = u_of(p.azimuth_deg);
             let col = (u as u32 as usize).min(cols - 1);
             let row = (p.ring as usize).min(rows - 1);
-            point_cell.push((row as u16, col as u16));
+            *slot = (row as u16, col as u16);
             let cell = row * cols + col;
             let centre = col as f32 + 0.5;
             let current = cell_point[cell];
@@ -114,11 +122,10 @@ impl RangeImage {
                 continue;
             }
             cell_point[cell] = i as u32;
-            let o = cell * nc;
-            let Some(px) = data.get_mut(o..o + nc) else {
+            let Some(px) = pixels.get_mut(cell) else {
                 continue;
             };
-            px.copy_from_slice(&[
+            *px = [
                 p.x_m,
                 p.y_m,
                 p.z_m,
@@ -128,7 +135,14 @@ impl RangeImage {
                 elevation_deg[row],
                 1.0,
                 p.stamp_ns.wrapping_sub(scan.start_ns) as f32 * 1e-3,
-            ]);
+            ];
+        }
+        if reused {
+            for (px, &held) in pixels.iter_mut().zip(cell_point.iter()) {
+                if held == NO_POINT {
+                    px.fill(0.0);
+                }
+            }
         }
     }
 
