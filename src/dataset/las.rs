@@ -300,7 +300,7 @@ pub fn write_las(path: &Path, scans: &[&LabelledScan]) -> Result<LasSummary, Las
         let mut buf = w.into_inner().map_err(lase)?;
         buf.flush().map_err(io)?;
         let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
-        file.sync_all().map_err(io)?;
+        super::sync_file(&file).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)?;
         Ok(LasSummary { points, offset_m })
     })();

@@ -66,6 +66,23 @@ pub fn defer_sync(on: bool) {
     DEFER_SYNC.store(on, Ordering::SeqCst);
 }
 
+/// Make a just-written file durable: fsync it, or when syncing is deferred only start its
+/// writeback (Linux `sync_file_range`, which does not wait), so the disk works while the run
+/// computes and the final [`sync_tree`] has little left to wait for.
+pub fn sync_file(file: &File) -> io::Result<()> {
+    if !DEFER_SYNC.load(Ordering::SeqCst) {
+        return file.sync_all();
+    }
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        // SAFETY: a valid open descriptor; the call reads no memory of ours. A failure only
+        // means the writeback starts later: sync_tree still makes the file durable.
+        unsafe { libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
+    }
+    Ok(())
+}
+
 /// Flush everything written to the filesystem holding `dir` (Linux `syncfs`), then the folder
 /// entry itself.
 pub fn sync_tree(dir: &Path) -> io::Result<()> {
@@ -95,9 +112,7 @@ where
         f(&mut w)?;
         w.flush()?;
         let file = w.into_inner().map_err(|e| e.into_error())?;
-        if !DEFER_SYNC.load(Ordering::SeqCst) {
-            file.sync_all()?;
-        }
+        sync_file(&file)?;
         std::fs::rename(&tmp, path)
     })();
     if result.is_err() {

@@ -385,7 +385,7 @@ impl DatasetWriter {
         })?;
         buf.flush().map_err(io)?;
         let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
-        file.sync_all().map_err(io)?;
+        super::sync_file(&file).map_err(io)?;
         std::fs::rename(&self.tmp, &self.path).map_err(io)
     }
 }
