@@ -235,48 +235,64 @@ fn write_parquet(
             &layout.channels,
             options,
         )?;
-        // A row group's images are read in parallel (rayon), then appended in order.
+        // Row groups in a pipeline: while the writer encodes one group's columns (one rayon
+        // task per column), the next group's images are read and de-interleaved in parallel.
         let group = options.row_group_scans.max(1);
+        let maker = w.batch_maker();
         let rows: Vec<(&&super::store::ScanMeta, &Side)> = scans.iter().zip(sides).collect();
-        for batch in rows.chunks(group) {
+        let read_group = |batch: &[(&&super::store::ScanMeta, &Side)]| {
             use rayon::prelude::*;
-            let images = batch
+            batch
                 .par_iter()
-                .map(|(s, _)| {
+                .map(|(s, side)| -> anyhow::Result<_> {
                     let img_path = dir.join(image_file(&s.name));
-                    super::npy::read_npy_f32(&img_path).map(|v| (img_path, v))
+                    let (shape, image) = super::npy::read_npy_f32(&img_path)?;
+                    let expected = [layout.rows, layout.cols, layout.channels.len()];
+                    if shape.as_slice() != expected {
+                        return Err(io::Error::other(format!(
+                            "{}: shape {shape:?}, expected {expected:?}",
+                            img_path.display()
+                        ))
+                        .into());
+                    }
+                    Ok(maker.batch(&LabelledScan {
+                        name: s.name.clone(),
+                        recording: s.recording.clone(),
+                        scan_index: s.scan_index,
+                        stamp_ns: s.stamp_ns,
+                        east_m: s.east_m,
+                        north_m: s.north_m,
+                        up_m: s.up_m,
+                        yaw_rad: s.yaw_rad,
+                        crs: s.crs.clone(),
+                        sigma_n_m: s.sigma_n_m,
+                        sigma_e_m: s.sigma_e_m,
+                        sigma_b_m: s.sigma_b_m,
+                        split: side.as_str().to_string(),
+                        rows: layout.rows,
+                        cols: layout.cols,
+                        channels: layout.channels.clone(),
+                        image,
+                        points: Vec::new(),
+                    })?)
                 })
-                .collect::<Result<Vec<_>, _>>()?;
-            for ((s, side), (img_path, (shape, image))) in batch.iter().zip(images) {
-                let expected = [layout.rows, layout.cols, layout.channels.len()];
-                if shape.as_slice() != expected {
-                    return Err(io::Error::other(format!(
-                        "{}: shape {shape:?}, expected {expected:?}",
-                        img_path.display()
-                    ))
-                    .into());
-                }
-                w.write(&LabelledScan {
-                    name: s.name.clone(),
-                    recording: s.recording.clone(),
-                    scan_index: s.scan_index,
-                    stamp_ns: s.stamp_ns,
-                    east_m: s.east_m,
-                    north_m: s.north_m,
-                    up_m: s.up_m,
-                    yaw_rad: s.yaw_rad,
-                    crs: s.crs.clone(),
-                    sigma_n_m: s.sigma_n_m,
-                    sigma_e_m: s.sigma_e_m,
-                    sigma_b_m: s.sigma_b_m,
-                    split: side.as_str().to_string(),
-                    rows: layout.rows,
-                    cols: layout.cols,
-                    channels: layout.channels.clone(),
-                    image,
-                    points: Vec::new(),
-                })?;
-            }
+                .collect::<anyhow::Result<Vec<_>>>()
+        };
+        let mut groups = rows.chunks(group);
+        let mut ready = groups.next().map(read_group).transpose()?;
+        while let Some(batches) = ready.take() {
+            let next = groups.next();
+            let (written, read) = rayon::join(
+                || -> anyhow::Result<()> {
+                    for b in batches {
+                        w.write_batch(b)?;
+                    }
+                    Ok(())
+                },
+                || next.map(read_group).transpose(),
+            );
+            written?;
+            ready = read?;
         }
         w.finish()?;
         Ok(())

@@ -239,67 +239,31 @@ impl DatasetWriter {
 
     /// Append one scan as one row; its geometry and channel names must match `create`'s.
     pub fn write(&mut self, scan: &LabelledScan) -> Result<(), ParquetWriteError> {
-        let shown = self.path.display().to_string();
-        let shape = |message: String| ParquetWriteError::Shape {
-            path: shown.clone(),
-            index: scan.scan_index,
-            name: scan.name.clone(),
-            message,
-        };
-        if scan.rows != self.rows || scan.cols != self.cols {
-            return Err(shape(format!(
-                "image is {} × {}, expected {} × {}",
-                scan.rows, scan.cols, self.rows, self.cols
-            )));
+        let batch = self.batch_maker().batch(scan)?;
+        self.write_batch(batch)
+    }
+
+    /// What turns scans into rows, detached from the writer so that many scans can be
+    /// de-interleaved in parallel while the writer encodes the previous row group.
+    pub fn batch_maker(&self) -> BatchMaker {
+        BatchMaker {
+            path: self.path.display().to_string(),
+            schema: self.schema.clone(),
+            rows: self.rows,
+            cols: self.cols,
+            channels: self.channels.clone(),
         }
-        if scan.channels != self.channels {
-            return Err(shape(format!(
-                "channels {:?}, expected {:?}",
-                scan.channels, self.channels
-            )));
-        }
-        if let Some(m) = scan.shape_error() {
-            return Err(shape(m));
-        }
-        let s = |v: &str| Arc::new(StringArray::from(vec![v])) as ArrayRef;
-        let f = |v: f64| Arc::new(Float64Array::from(vec![v])) as ArrayRef;
-        let mut cols: Vec<ArrayRef> = vec![
-            s(&scan.name),
-            s(&scan.recording),
-            Arc::new(UInt64Array::from(vec![scan.scan_index])),
-            Arc::new(Int64Array::from(vec![scan.stamp_ns])),
-            f(scan.east_m),
-            f(scan.north_m),
-            f(scan.up_m),
-            f(scan.yaw_rad),
-            s(&scan.crs),
-            f(scan.sigma_n_m),
-            f(scan.sigma_e_m),
-            f(scan.sigma_b_m),
-            s(&scan.split),
-        ];
-        let nc = self.channels.len();
-        let cells = self.rows * self.cols;
-        let item = Arc::new(Field::new("item", DataType::Float32, false));
-        // De-interleave H×W×C into one plane per channel, in one pass over the image.
-        let mut planes: Vec<Vec<f32>> = vec![vec![0f32; cells]; nc];
-        for (k, cell) in scan.image.chunks_exact(nc).enumerate().take(cells) {
-            for (plane, &v) in planes.iter_mut().zip(cell) {
-                plane[k] = v;
-            }
-        }
-        for plane in planes {
-            let values = Arc::new(Float32Array::from(plane));
-            let list = FixedSizeListArray::try_new(item.clone(), cells as i32, values, None)
-                .map_err(|e| shape(e.to_string()))?;
-            cols.push(Arc::new(list));
-        }
-        let batch =
-            RecordBatch::try_new(self.schema.clone(), cols).map_err(|e| shape(e.to_string()))?;
+    }
+
+    /// Append one row made by this writer's [`BatchMaker`].
+    pub fn write_batch(&mut self, batch: RowBatch) -> Result<(), ParquetWriteError> {
         if self.w.is_none() {
-            return Err(shape("writer closed".into()));
+            return Err(ParquetWriteError::Parquet {
+                path: self.path.display().to_string(),
+                message: "writer closed".into(),
+            });
         }
-        self.pending.push(batch);
+        self.pending.push(batch.0);
         self.scans += 1;
         if self.pending.len() >= self.row_group_scans {
             self.flush_row_group()?;
@@ -387,6 +351,84 @@ impl DatasetWriter {
         let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
         super::sync_file(&file).map_err(io)?;
         std::fs::rename(&self.tmp, &self.path).map_err(io)
+    }
+}
+
+/// Builds rows for one [`DatasetWriter`] (see [`DatasetWriter::batch_maker`]).
+#[derive(Debug, Clone)]
+pub struct BatchMaker {
+    path: String,
+    schema: Arc<Schema>,
+    rows: usize,
+    cols: usize,
+    channels: Vec<String>,
+}
+
+/// One scan's row, checked against the writer's geometry.
+#[derive(Debug)]
+pub struct RowBatch(RecordBatch);
+
+impl BatchMaker {
+    /// One scan as one row; its geometry and channel names must match the writer's.
+    pub fn batch(&self, scan: &LabelledScan) -> Result<RowBatch, ParquetWriteError> {
+        let shown = self.path.clone();
+        let shape = |message: String| ParquetWriteError::Shape {
+            path: shown.clone(),
+            index: scan.scan_index,
+            name: scan.name.clone(),
+            message,
+        };
+        if scan.rows != self.rows || scan.cols != self.cols {
+            return Err(shape(format!(
+                "image is {} × {}, expected {} × {}",
+                scan.rows, scan.cols, self.rows, self.cols
+            )));
+        }
+        if scan.channels != self.channels {
+            return Err(shape(format!(
+                "channels {:?}, expected {:?}",
+                scan.channels, self.channels
+            )));
+        }
+        if let Some(m) = scan.shape_error() {
+            return Err(shape(m));
+        }
+        let s = |v: &str| Arc::new(StringArray::from(vec![v])) as ArrayRef;
+        let f = |v: f64| Arc::new(Float64Array::from(vec![v])) as ArrayRef;
+        let mut cols: Vec<ArrayRef> = vec![
+            s(&scan.name),
+            s(&scan.recording),
+            Arc::new(UInt64Array::from(vec![scan.scan_index])),
+            Arc::new(Int64Array::from(vec![scan.stamp_ns])),
+            f(scan.east_m),
+            f(scan.north_m),
+            f(scan.up_m),
+            f(scan.yaw_rad),
+            s(&scan.crs),
+            f(scan.sigma_n_m),
+            f(scan.sigma_e_m),
+            f(scan.sigma_b_m),
+            s(&scan.split),
+        ];
+        let nc = self.channels.len();
+        let cells = self.rows * self.cols;
+        let item = Arc::new(Field::new("item", DataType::Float32, false));
+        // De-interleave H×W×C into one plane per channel, in one pass over the image.
+        let mut planes: Vec<Vec<f32>> = vec![vec![0f32; cells]; nc];
+        for (k, cell) in scan.image.chunks_exact(nc).enumerate().take(cells) {
+            for (plane, &v) in planes.iter_mut().zip(cell) {
+                plane[k] = v;
+            }
+        }
+        for plane in planes {
+            let values = Arc::new(Float32Array::from(plane));
+            let list = FixedSizeListArray::try_new(item.clone(), cells as i32, values, None)
+                .map_err(|e| shape(e.to_string()))?;
+            cols.push(Arc::new(list));
+        }
+        let batch =
+            RecordBatch::try_new(self.schema.clone(), cols).map_err(|e| shape(e.to_string()))?;
+        Ok(RowBatch(batch))
     }
 }
 
