@@ -571,6 +571,8 @@ pub struct LabelledRotation {
     pub points: Vec<crate::dataset::labelled::LabelledPoint>,
     /// Lidar pose in the map at the scan start: east, north, up, yaw (ENU, CCW from east).
     pub lidar_pose: [f64; 4],
+    /// Roll and pitch of the lidar in the map at the scan start (the mounting's tilt), rad.
+    pub lidar_roll_pitch_rad: [f64; 2],
     pub ground_points: u64,
     pub road_points: u64,
     pub ignored_points: u64,
@@ -657,6 +659,10 @@ pub fn label_scan(setup: &LabelSetup<'_>, scan: &Scan, motion: &ScanMotion) -> L
         cols: img.cols,
         points,
         lidar_pose: pose_enu_yaw(&lidar_in_map),
+        lidar_roll_pitch_rad: {
+            let [roll, pitch, _] = lidar_in_map.rpy();
+            [roll, pitch]
+        },
         ground_points,
         road_points,
         ignored_points,

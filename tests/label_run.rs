@@ -112,6 +112,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     ] {
         assert!(ds.join(&f).exists(), "{f}");
     }
+    check_kitti_sequence(&ds, &state);
     let train = std::fs::read_to_string(ds.join("splits/train.txt")).unwrap();
     let val = std::fs::read_to_string(ds.join("splits/val.txt")).unwrap();
     assert_eq!((train.lines().count() + val.lines().count()) as u64, scans);
@@ -355,4 +356,67 @@ fn a_recording_without_gnss_is_named_and_leaves_the_dataset_alone() {
         "{err}"
     );
     assert!(!dir.join("out/dataset").exists());
+}
+
+/// `kitti/poses.txt` and `times.txt` against the state's scan poses, recomputed here by plain
+/// planar geometry: relative translation T0⁻¹·ti in the first lidar frame, relative yaw, and
+/// the first pose the identity (the simulated lidar is mounted level).
+fn check_kitti_sequence(ds: &std::path::Path, state: &Value) {
+    let mut scans: Vec<&Value> = state["scans"].as_array().unwrap().iter().collect();
+    scans.sort_by_key(|s| format!("{}.bin", s["name"].as_str().unwrap()));
+    let mut bins: Vec<String> = std::fs::read_dir(ds.join("kitti/velodyne"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    bins.sort();
+    let names: Vec<String> = scans
+        .iter()
+        .map(|s| format!("{}.bin", s["name"].as_str().unwrap()))
+        .collect();
+    assert_eq!(bins, names);
+    let poses = std::fs::read_to_string(ds.join("kitti/poses.txt")).unwrap();
+    let times = std::fs::read_to_string(ds.join("kitti/times.txt")).unwrap();
+    let calib = std::fs::read_to_string(ds.join("kitti/calib.txt")).unwrap();
+    assert!(
+        calib.lines().any(|l| l == "Tr: 1 0 0 0 0 1 0 0 0 0 1 0"),
+        "{calib}"
+    );
+    assert_eq!(poses.lines().count(), scans.len());
+    assert_eq!(times.lines().count(), scans.len());
+    let f = |s: &Value, k: &str| s[k].as_f64().unwrap();
+    let s0 = scans[0];
+    let (y0, e0, n0, u0) = (
+        f(s0, "yaw_rad"),
+        f(s0, "east_m"),
+        f(s0, "north_m"),
+        f(s0, "up_m"),
+    );
+    for ((s, line), t) in scans.iter().zip(poses.lines()).zip(times.lines()) {
+        let m: Vec<f64> = line.split(' ').map(|v| v.parse().unwrap()).collect();
+        assert_eq!(m.len(), 12, "{line}");
+        let (de, dn) = (f(s, "east_m") - e0, f(s, "north_m") - n0);
+        // The map displacement seen from the first scan's heading.
+        let fwd = de * y0.cos() + dn * y0.sin();
+        let left = -de * y0.sin() + dn * y0.cos();
+        let up = f(s, "up_m") - u0;
+        for (got, want) in [(m[3], fwd), (m[7], left), (m[11], up)] {
+            assert!(
+                (got - want).abs() < 1e-3,
+                "{line}: translation {got} vs {want}"
+            );
+        }
+        let dyaw = f(s, "yaw_rad") - y0;
+        let got_yaw = m[4].atan2(m[0]);
+        let wrapped = (got_yaw - dyaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        assert!(wrapped.abs() < 1e-3, "{line}: yaw {got_yaw} vs {dyaw}");
+        let dt = (s["stamp_ns"].as_i64().unwrap() - s0["stamp_ns"].as_i64().unwrap()) as f64 * 1e-9;
+        let got_t: f64 = t.parse().unwrap();
+        assert!((got_t - dt).abs() < 1e-5, "times {got_t} vs {dt}");
+    }
+    assert!(poses
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("1.000000000e0 0.000000000e0"));
 }

@@ -822,6 +822,8 @@ fn write_scan_files(
         north_m,
         up_m,
         yaw_rad,
+        roll_rad: out.lidar_roll_pitch_rad[0],
+        pitch_rad: out.lidar_roll_pitch_rad[1],
         crs: crs.to_string(),
         sigma_n_m: labelled.sigma_n_m,
         sigma_e_m: labelled.sigma_e_m,

@@ -132,6 +132,8 @@ pub fn finalize(
         .with_context(|| format!("cannot write {}", parquet_path.display()))?;
     }
 
+    let kitti_files = write_kitti_sequence(dir, &scans)?;
+
     let tile = |s: &super::store::ScanMeta| {
         let (x, y) = split::tile_of(s.east_m, s.north_m, inputs.split.tile_m);
         (s.crs.clone(), x, y)
@@ -204,17 +206,66 @@ pub fn finalize(
             min_train_val_distance_m: min_d,
         },
         train_stats,
-        files: vec![
-            "dataset.parquet".into(),
+        files: [
+            "dataset.parquet".to_string(),
             "splits/train.txt".into(),
             "splits/val.txt".into(),
-        ],
+        ]
+        .into_iter()
+        .chain(kitti_files)
+        .collect(),
     };
     let json = serde_json::to_vec_pretty(&manifest)?;
     let mpath = dir.join("manifest.json");
     super::write_atomic(&mpath, |w| w.write_all(&json))
         .with_context(|| format!("cannot write {}", mpath.display()))?;
     Ok(manifest)
+}
+
+/// `kitti/poses.txt`, `times.txt`, `calib.txt` for the scans exported to SemanticKITTI;
+/// returns the files written, relative to `dir`.
+fn write_kitti_sequence(
+    dir: &Path,
+    scans: &[&super::store::ScanMeta],
+) -> anyhow::Result<Vec<String>> {
+    use super::kitti::{write_sequence_files, SequenceFiles, SequenceScan};
+    let seq: Vec<SequenceScan> = scans
+        .iter()
+        .filter(|s| {
+            let bin = format!("kitti/velodyne/{}.bin", s.name);
+            s.files.contains(&bin)
+        })
+        .map(|s| SequenceScan {
+            name: s.name.clone(),
+            stamp_ns: s.stamp_ns,
+            crs: s.crs.clone(),
+            lidar_in_map: crate::motion::Iso3::from_rpy(
+                s.roll_rad,
+                s.pitch_rad,
+                s.yaw_rad,
+                [s.east_m, s.north_m, s.up_m],
+            ),
+        })
+        .collect();
+    let kitti = dir.join("kitti");
+    for name in ["poses.txt", "times.txt", "calib.txt"] {
+        let _ = std::fs::remove_file(kitti.join(name));
+    }
+    if seq.is_empty() {
+        return Ok(Vec::new());
+    }
+    Ok(match write_sequence_files(&kitti, &seq)? {
+        SequenceFiles::Written(files) => files.into_iter().map(|f| format!("kitti/{f}")).collect(),
+        SequenceFiles::MixedCrs(crss) => {
+            log::warn!(
+                "kitti/poses.txt not written: the exported scans are in {} CRSs ({}); export \
+                 one map's recordings per dataset for SemanticKITTI poses",
+                crss.len(),
+                crss.join(", ")
+            );
+            Vec::new()
+        }
+    })
 }
 
 fn write_parquet(

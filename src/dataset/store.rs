@@ -27,6 +27,11 @@ pub struct ScanMeta {
     pub north_m: f64,
     pub up_m: f64,
     pub yaw_rad: f64,
+    /// Lidar roll and pitch in the map at scan start, rad (0 in states written before them).
+    #[serde(default)]
+    pub roll_rad: f64,
+    #[serde(default)]
+    pub pitch_rad: f64,
     pub crs: String,
     pub sigma_n_m: f64,
     pub sigma_e_m: f64,
@@ -288,6 +293,8 @@ mod tests {
                 north_m: 0.0,
                 up_m: 0.0,
                 yaw_rad: 0.0,
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
                 crs: "c".into(),
                 sigma_n_m: 0.0,
                 sigma_e_m: 0.0,
