@@ -569,10 +569,8 @@ pub struct LabelledRotation {
     pub rows: usize,
     pub cols: usize,
     pub points: Vec<crate::dataset::labelled::LabelledPoint>,
-    /// Lidar pose in the map at the scan start: east, north, up, yaw (ENU, CCW from east).
-    pub lidar_pose: [f64; 4],
-    /// Roll and pitch of the lidar in the map at the scan start (the mounting's tilt), rad.
-    pub lidar_roll_pitch_rad: [f64; 2],
+    /// Lidar pose in the map at the scan start.
+    pub lidar_in_map: crate::motion::Iso3,
     pub ground_points: u64,
     pub road_points: u64,
     pub ignored_points: u64,
@@ -658,11 +656,7 @@ pub fn label_scan(setup: &LabelSetup<'_>, scan: &Scan, motion: &ScanMotion) -> L
         rows: img.rows,
         cols: img.cols,
         points,
-        lidar_pose: pose_enu_yaw(&lidar_in_map),
-        lidar_roll_pitch_rad: {
-            let [roll, pitch, _] = lidar_in_map.rpy();
-            [roll, pitch]
-        },
+        lidar_in_map,
         ground_points,
         road_points,
         ignored_points,

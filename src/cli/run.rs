@@ -757,7 +757,8 @@ fn write_scan_files(
     dataset::npy::write_f32(&dir.join(&img_rel), &[out.rows, out.cols, nc], &out.image)
         .with_context(|| format!("cannot write {img_rel}"))?;
     files.push(img_rel);
-    let [east_m, north_m, up_m, yaw_rad] = out.lidar_pose;
+    let [east_m, north_m, up_m, yaw_rad] = crate::pipeline::pose_enu_yaw(&out.lidar_in_map);
+    let [roll_rad, pitch_rad, _] = out.lidar_in_map.rpy();
     let sums = dataset::stats::ChannelSums::of_image(&out.image, nc, 7);
     let n_points = out.points.len() as u64;
     let labelled = LabelledScan {
@@ -822,8 +823,8 @@ fn write_scan_files(
         north_m,
         up_m,
         yaw_rad,
-        roll_rad: out.lidar_roll_pitch_rad[0],
-        pitch_rad: out.lidar_roll_pitch_rad[1],
+        roll_rad,
+        pitch_rad,
         crs: crs.to_string(),
         sigma_n_m: labelled.sigma_n_m,
         sigma_e_m: labelled.sigma_e_m,

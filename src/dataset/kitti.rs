@@ -94,6 +94,9 @@ pub fn write_kitti(dir: &Path, scan: &LabelledScan) -> Result<KittiFiles, KittiE
     Ok(files)
 }
 
+/// The per-sequence files [`write_sequence_files`] writes, in write order.
+pub const SEQUENCE_FILES: [&str; 3] = ["poses.txt", "times.txt", "calib.txt"];
+
 /// One scan of a SemanticKITTI sequence, for [`write_sequence_files`].
 #[derive(Debug, Clone)]
 pub struct SequenceScan {
@@ -126,15 +129,15 @@ pub fn write_sequence_files(
     scans: &[SequenceScan],
 ) -> Result<SequenceFiles, KittiError> {
     let mut order: Vec<&SequenceScan> = scans.iter().collect();
-    order.sort_by(|a, b| format!("{}.bin", a.name).cmp(&format!("{}.bin", b.name)));
+    order.sort_by_cached_key(|s| format!("{}.bin", s.name));
     let Some(first) = order.first() else {
         return Ok(SequenceFiles::Written(Vec::new()));
     };
-    let mut crss: Vec<String> = order.iter().map(|s| s.crs.clone()).collect();
-    crss.sort();
-    crss.dedup();
+    let crss: std::collections::BTreeSet<&str> = order.iter().map(|s| s.crs.as_str()).collect();
     if crss.len() > 1 {
-        return Ok(SequenceFiles::MixedCrs(crss));
+        return Ok(SequenceFiles::MixedCrs(
+            crss.into_iter().map(String::from).collect(),
+        ));
     }
     let origin = first.lidar_in_map.inverse();
     let mut poses = String::new();
@@ -156,22 +159,20 @@ pub fn write_sequence_files(
     let identity = "1 0 0 0 0 1 0 0 0 0 1 0";
     let calib =
         format!("P0: {identity}\nP1: {identity}\nP2: {identity}\nP3: {identity}\nTr: {identity}\n");
-    let mut written = Vec::new();
-    for (name, text) in [
-        ("poses.txt", poses),
-        ("times.txt", times),
-        ("calib.txt", calib),
-    ] {
+    std::fs::create_dir_all(dir).map_err(|source| KittiError::Io {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    for (name, text) in SEQUENCE_FILES.iter().zip([poses, times, calib]) {
         let path = dir.join(name);
-        let io = |source| KittiError::Io {
+        write_atomic(&path, |w| w.write_all(text.as_bytes())).map_err(|source| KittiError::Io {
             path: path.display().to_string(),
             source,
-        };
-        std::fs::create_dir_all(dir).map_err(io)?;
-        write_atomic(&path, |w| w.write_all(text.as_bytes())).map_err(io)?;
-        written.push(name.to_string());
+        })?;
     }
-    Ok(SequenceFiles::Written(written))
+    Ok(SequenceFiles::Written(
+        SEQUENCE_FILES.iter().map(|s| s.to_string()).collect(),
+    ))
 }
 
 #[cfg(test)]

@@ -228,7 +228,7 @@ fn write_kitti_sequence(
     dir: &Path,
     scans: &[&super::store::ScanMeta],
 ) -> anyhow::Result<Vec<String>> {
-    use super::kitti::{write_sequence_files, SequenceFiles, SequenceScan};
+    use super::kitti::{write_sequence_files, SequenceFiles, SequenceScan, SEQUENCE_FILES};
     let seq: Vec<SequenceScan> = scans
         .iter()
         .filter(|s| {
@@ -248,7 +248,7 @@ fn write_kitti_sequence(
         })
         .collect();
     let kitti = dir.join("kitti");
-    for name in ["poses.txt", "times.txt", "calib.txt"] {
+    for name in SEQUENCE_FILES {
         let _ = std::fs::remove_file(kitti.join(name));
     }
     if seq.is_empty() {
