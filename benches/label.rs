@@ -69,7 +69,7 @@ fn bench_label(c: &mut Criterion) {
         }
         Ok(())
     };
-    pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, &mut keep).unwrap();
+    pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, None, &mut keep).unwrap();
     let jobs: Vec<(Scan, ScanMotion)> = scans
         .into_iter()
         .filter_map(|s| {

@@ -362,6 +362,8 @@ pub struct SelectedSummary {
     pub bad_messages: u64,
     pub truncated: bool,
     pub rotations: u64,
+    /// Velodyne messages in MCAP chunks left compressed (no due packet could be in them).
+    pub skipped_messages: u64,
     pub skips: Vec<Skip>,
 }
 
@@ -376,16 +378,27 @@ impl SelectedSummary {
 /// inside is dropped (it is cut by the window, not by the data), and every following
 /// rotation goes to `on_scan` until `due` turns false again. Labelling one scan every 10 m
 /// so decodes about one rotation in ten at 30 km/h.
+///
+/// `never_due(a_ns, b_ns)`, when given, says that no packet stamped within [a, b] can be due
+/// given what `on_scan` has taken so far. The chunks of an indexed MCAP file whose packets'
+/// stamps span [a, b] (as noted by the inputs pass, [`Recording::messages_kept`]) are then
+/// left compressed; a skipped chunk ends the rotation being assembled, as its packets would
+/// have (they are not due).
 pub fn decode_selected(
     rec: &Recording,
     topic: Option<&str>,
     config: &DecodeConfig,
     due: &mut dyn FnMut(i64) -> bool,
+    never_due: Option<&dyn Fn(i64, i64) -> bool>,
     on_scan: &mut dyn FnMut(Scan) -> Result<(), String>,
 ) -> Result<SelectedSummary, PipelineError> {
     let file = rec.path().to_string();
     let topic = rec.lidar_topic(topic)?;
-    let mut packets = rec.lidar_packets(Some(&topic))?;
+    let mut packets = match never_due {
+        Some(f) => rec.lidar_packets_skipping(Some(&topic), f)?,
+        None => rec.lidar_packets(Some(&topic))?,
+    };
+    let mut skipped_seen = 0u64;
     let override_model = config
         .sensor_model()
         .map_err(|source| PipelineError::Velodyne {
@@ -409,7 +422,19 @@ pub fn decode_selected(
         out.corrupt_packets += c.corrupt;
         out.dropped_packets += c.dropped_packets;
     };
-    for item in packets.by_ref() {
+    // Packets that are not due (or chunks skipped for holding none) end the rotation.
+    let drop_assembler = |out: &mut SelectedSummary,
+                          asm: &mut Option<(ScanAssembler, Option<i64>)>| {
+        if let Some((a, _)) = asm.take() {
+            absorb(out, &a);
+        }
+    };
+    while let Some(item) = packets.next() {
+        let skipped = packets.stats().skipped;
+        if skipped != skipped_seen {
+            skipped_seen = skipped;
+            drop_assembler(&mut out, &mut asm);
+        }
         let packet = match item {
             Ok(p) => p,
             Err(e) => {
@@ -419,9 +444,7 @@ pub fn decode_selected(
         };
         out.packets += 1;
         if !due(packet.stamp_ns) {
-            if let Some((a, _)) = asm.take() {
-                absorb(&mut out, &a);
-            }
+            drop_assembler(&mut out, &mut asm);
             continue;
         }
         if setup.is_none() {
@@ -473,6 +496,10 @@ pub fn decode_selected(
             Err(e) => record_skip(&mut out, Some(packet.msg_index), e.to_string()),
         }
     }
+    if packets.stats().skipped != skipped_seen {
+        // Chunks skipped at the end: their packets would have ended the rotation unfinished.
+        drop_assembler(&mut out, &mut asm);
+    }
     if let Some((mut a, mut lead_in)) = asm.take() {
         for scan in a.finish() {
             if is_lead_in(&mut lead_in, &scan) {
@@ -486,6 +513,13 @@ pub fn decode_selected(
     let stats = packets.stats();
     out.bad_messages = stats.errors;
     out.truncated = stats.truncated;
+    out.skipped_messages = stats.skipped;
+    log::info!(
+        "{file}: {} packets read, {} decoded; {} Velodyne messages left compressed",
+        out.packets,
+        out.decoded_packets,
+        stats.skipped
+    );
     if setup.is_none() && out.packets > 0 && out.decoded_packets == 0 && out.corrupt_packets > 0 {
         return Err(PipelineError::NoPackets {
             path: file,

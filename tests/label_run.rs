@@ -314,6 +314,7 @@ fn windowed_decoding_returns_the_rotations_of_a_continuous_decode() {
             None,
             &cfg,
             &mut |t| t >= from && t < from + 400_000_000,
+            None,
             &mut |s| {
                 got.push(s);
                 Ok(())
@@ -419,4 +420,86 @@ fn check_kitti_sequence(ds: &std::path::Path, state: &Value) {
         .next()
         .unwrap()
         .starts_with("1.000000000e0 0.000000000e0"));
+}
+
+#[test]
+fn skipping_chunks_without_due_packets_decodes_the_same_rotations() {
+    use labeler::pipeline;
+    use labeler::recording::Recording;
+    use labeler::sensor::velodyne::{DecodeConfig, Scan};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    simulate(dir, "8", "1.6s", &[]);
+    // The same messages in 64 KiB chunks: about one VelodyneScan per chunk.
+    let bytes = std::fs::read(dir.join("recordings/roundabout_s8.mcap")).unwrap();
+    let small = dir.join("small.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .chunk_size(Some(64 * 1024))
+        .compression(Some(mcap::Compression::Zstd))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&small).unwrap(),
+        ))
+        .unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        w.write(&m.unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let rec = labeler::recording::open(&small).unwrap();
+    let cfg = DecodeConfig::default();
+    // Windows that end with the last packet of a message, so that the next chunk is skipped
+    // while a rotation is being assembled: mid-drive, and with every chunk after it skipped.
+    let mut last_of: std::collections::BTreeMap<u64, i64> = Default::default();
+    for p in rec.lidar_packets(None).unwrap() {
+        let p = p.unwrap();
+        last_of.insert(p.msg_index, p.stamp_ns);
+    }
+    let t0 = *last_of.values().next().unwrap() - 100_000_000;
+    let ms = |m: i64| t0 + m * 1_000_000;
+    let last_near = |t: i64| *last_of.values().min_by_key(|s| (**s - t).abs()).unwrap();
+    let cases = [
+        vec![(ms(100), last_near(ms(500)) + 1), (ms(1100), ms(1500))],
+        vec![(ms(100), last_near(ms(1000)) + 1)],
+    ];
+    let keep = |_: &str, ty: &str| !Recording::is_lidar_type(ty);
+    for (k, windows) in cases.iter().enumerate() {
+        let mut due = |t: i64| windows.iter().any(|&(a, b)| t >= a && t < b);
+        let never_due = |a: i64, b: i64| windows.iter().all(|&(wa, wb)| b < wa || a >= wb);
+        let mut decode = |skip: Option<&dyn Fn(i64, i64) -> bool>| {
+            let mut got: Vec<Scan> = Vec::new();
+            let summary = pipeline::decode_selected(&rec, None, &cfg, &mut due, skip, &mut |s| {
+                got.push(s);
+                Ok(())
+            })
+            .unwrap();
+            (got, summary.skipped_messages)
+        };
+        let read_all = if k == 0 {
+            // Before the inputs pass has noted the chunks' packet stamps nothing is skipped.
+            let (got, skipped) = decode(Some(&never_due));
+            assert_eq!(skipped, 0);
+            assert!(rec.messages_kept(&keep).unwrap().indexed);
+            got
+        } else {
+            decode(None).0
+        };
+        let (with_skips, skipped) = decode(Some(&never_due));
+        assert!(
+            skipped >= 3,
+            "case {k}: {skipped} VelodyneScan messages skipped"
+        );
+        assert_eq!(read_all.len(), with_skips.len(), "case {k}");
+        assert!(
+            read_all.iter().filter(|s| s.complete).count() >= 2,
+            "case {k}"
+        );
+        for (a, b) in read_all.iter().zip(&with_skips) {
+            assert_eq!(
+                (a.start_ns, a.complete),
+                (b.start_ns, b.complete),
+                "case {k}"
+            );
+            assert_eq!(a.points, b.points, "case {k}");
+        }
+    }
 }

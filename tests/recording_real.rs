@@ -165,3 +165,47 @@ fn hdl32e_pcap_has_91_data_and_9_position_packets() {
         ("velodyne/position", 9)
     );
 }
+
+#[test]
+fn chunk_skipping_on_the_rosbag2_mcap_reads_what_it_must() {
+    let Some(mcap) = real("nebula_vlp16_dual.mcap") else {
+        return;
+    };
+    let rec = recording::open(&mcap).unwrap();
+    let want = all_packets(&rec);
+    let keep = |_: &str, ty: &str| !recording::Recording::is_lidar_type(ty);
+    let kept = rec.messages_kept(&keep).unwrap();
+    assert!(kept.indexed, "the rosbag2 writer's MCAP has a chunk index");
+    let read = |skip: &dyn Fn(i64, i64) -> bool| {
+        let mut it = rec.lidar_packets_skipping(None, skip).unwrap();
+        let got: Vec<LidarPacket> = it.by_ref().map(|p| p.unwrap()).collect();
+        (got, it.stats().skipped)
+    };
+    // Nothing rejected: every packet, as streamed.
+    let (got, skipped) = read(&|_, _| false);
+    assert_eq!(skipped, 0);
+    assert_eq!(got.len(), want.len());
+    for (a, b) in got.iter().zip(&want) {
+        assert_eq!(
+            (a.stamp_ns, a.msg_index, a.data),
+            (b.stamp_ns, b.msg_index, b.data)
+        );
+    }
+    // The spans the inputs pass noted hold the packets' stamps: rejecting every span that
+    // starts after the first packet keeps the chunks that hold it, a prefix of the stream.
+    let first = want[0].stamp_ns;
+    let (got, skipped) = read(&|a, _| a > first);
+    assert!(!got.is_empty() && got.len() <= want.len());
+    for (a, b) in got.iter().zip(&want) {
+        assert_eq!((a.stamp_ns, a.msg_index), (b.stamp_ns, b.msg_index));
+    }
+    eprintln!(
+        "{} of {} packets read, {skipped} VelodyneScan messages skipped",
+        got.len(),
+        want.len()
+    );
+    // Everything rejected: no packet read, all 4 messages counted as skipped.
+    let (got, skipped) = read(&|_, _| true);
+    assert!(got.is_empty());
+    assert_eq!(skipped, 4);
+}

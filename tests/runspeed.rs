@@ -10,6 +10,9 @@ use labeler::recording::{self, Recording};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+#[path = "recording_support/mod.rs"]
+mod recording_support;
+
 fn lanelet(id: String, class: Class, left: Vec<[f64; 2]>, right: Vec<[f64; 2]>) -> MetricFeature {
     MetricFeature {
         id,
@@ -213,6 +216,37 @@ fn indexed_small_topic_pass_equals_the_stream() {
         // 2000 small messages; indexes count the Velodyne ones in between.
         assert_eq!(want.len(), 2000, "{name}");
         assert!(want.iter().any(|m| m.3 > 2000), "{name}");
+        assert_eq!(got, want, "{name}");
+    }
+    // A split bag: each indexed part is read from its index, the other streamed, with the
+    // stream's message indexes running on across parts.
+    for (name, parts, indexed) in [
+        (
+            "split_mixed",
+            vec!["indexed.mcap", "no_summary.mcap", "indexed.mcap"],
+            false,
+        ),
+        ("split_indexed", vec!["indexed.mcap", "indexed.mcap"], true),
+    ] {
+        let folder = tmp.path().join(name);
+        std::fs::create_dir_all(&folder).unwrap();
+        let mut files = Vec::new();
+        for (k, part) in parts.iter().enumerate() {
+            let file = format!("{name}_{k}.mcap");
+            std::fs::copy(tmp.path().join(part), folder.join(&file)).unwrap();
+            files.push(file);
+        }
+        let names: Vec<&str> = files.iter().map(String::as_str).collect();
+        recording_support::write_metadata(&folder, "mcap", &names);
+        let rec = recording::open(&folder).unwrap();
+        let want = streamed_without_lidar(&rec);
+        let (got, was_indexed) = kept_without_lidar(&rec);
+        assert_eq!(was_indexed, indexed, "{name}");
+        assert_eq!(want.len(), 2000 * parts.len(), "{name}");
+        assert!(
+            want.iter().any(|m| m.3 > 3000 * (parts.len() as u64 - 1)),
+            "{name}"
+        );
         assert_eq!(got, want, "{name}");
     }
 }

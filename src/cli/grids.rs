@@ -91,7 +91,7 @@ pub fn run(args: GridsArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             }
             Ok(())
         };
-        pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, &mut on_scan)?;
+        pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, None, &mut on_scan)?;
     } else if let Some(step) = args.every {
         let odo = Odometer::new(&samples);
         let mut next = 0.0;

@@ -201,9 +201,14 @@ pub fn choose_map<'m>(maps: &'m [MapFile], fixes: &[(f64, f64)]) -> Option<&'m M
 
 /// The settings that change labels or files, hashed into every recording's key.
 fn settings_key(cfg: &Config, exports: &[Export]) -> anyhow::Result<String> {
+    // skip_chunks changes how much of a bag is read, not what is labelled.
+    let mut select = serde_json::to_value(&cfg.select)?;
+    if let Some(m) = select.as_object_mut() {
+        m.remove("skip_chunks");
+    }
     let v = serde_json::json!({
         "decode": cfg.decode, "map": cfg.map, "grid": cfg.grid, "ground": cfg.ground,
-        "label": cfg.label, "select": cfg.select, "motion": cfg.motion,
+        "label": cfg.label, "select": select, "motion": cfg.motion,
         "vehicles": cfg.vehicles, "dataset": cfg.dataset, "recording": cfg.recording,
         "exports": exports, "version": env!("CARGO_PKG_VERSION"),
     });
@@ -301,12 +306,18 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let store = Store::open(&args.out, &args.name)
         .with_context(|| format!("cannot open dataset {}", args.name))?;
 
+    let t_hash = Instant::now();
     let mut keys = Vec::new();
     for f in &found {
         let h = store::hash_path(&f.path)
             .with_context(|| format!("cannot read {}", f.path.display()))?;
         keys.push(store::hash_str(&format!("{h}/{maps_key}/{settings}")));
     }
+    log::info!(
+        "{} recording(s) hashed in {:.2} s",
+        found.len(),
+        t_hash.elapsed().as_secs_f64()
+    );
     let ids: Vec<String> = found.iter().map(|f| f.id.clone()).collect();
 
     // Nothing changed: nothing to do.
@@ -395,6 +406,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .transpose()?
         .unwrap_or(0);
     let layout = ImageLayout { rows, ..layout };
+    let t_finalize = Instant::now();
     let manifest = manifest::finalize(
         &store.staging_dir,
         &states,
@@ -409,7 +421,16 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                 .collect(),
         },
     )?;
+    log::info!(
+        "dataset.parquet, splits, statistics and exports in {:.2} s",
+        t_finalize.elapsed().as_secs_f64()
+    );
+    let t_commit = Instant::now();
     store.commit().context("cannot swap the new dataset in")?;
+    log::info!(
+        "staging folder synced and swapped in in {:.2} s",
+        t_commit.elapsed().as_secs_f64()
+    );
     report(
         &args, ctx, &manifest, false, relabelled, reused, &ignored, failed, t0,
     )
@@ -595,6 +616,7 @@ fn label_recording(
     pool: &rayon::ThreadPool,
     ctx: &Ctx,
 ) -> anyhow::Result<RecordingState> {
+    let t_open = Instant::now();
     let Drive {
         rec,
         inputs,
@@ -604,6 +626,12 @@ fn label_recording(
         trajectory,
         track,
     } = open_drive(&f.path, maps, cfg)?;
+    log::info!(
+        "{}: inputs, map and trajectory in {:.2} s",
+        f.id,
+        t_open.elapsed().as_secs_f64()
+    );
+    let t_label = Instant::now();
     let odo = Odometer::new(&track);
     let crs = projector.crs().to_string();
     // base_link lies on the ground under the vehicle (REP 105), so the lidar's height in it
@@ -656,9 +684,23 @@ fn label_recording(
             })
         });
         let mut due = |t_ns: i64| selector.borrow().due(odo.at(t_ns));
+        // `due` is monotone in time between takes (the odometer never decreases), so a span
+        // whose end is not due and that lies inside the track holds no due packet.
+        let never_due = |a_ns: i64, b_ns: i64| {
+            cfg.select.skip_chunks
+                && odo.at(a_ns).is_some()
+                && odo
+                    .at(b_ns)
+                    .is_some_and(|d| !selector.borrow().due(Some(d)))
+        };
         let extent = road.extent_m();
-        let result =
-            pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, &mut |scan: Scan| {
+        let result = pipeline::decode_selected(
+            &rec,
+            None,
+            &cfg.decode,
+            &mut due,
+            Some(&never_due),
+            &mut |scan: Scan| {
                 candidates += 1;
                 let base = trajectory.pose_at(scan.start_ns);
                 let cand = Candidate {
@@ -696,7 +738,8 @@ fn label_recording(
                 };
                 *skips.entry(reason).or_default() += 1;
                 Ok(())
-            });
+            },
+        );
         drop(tx);
         let metas = workers
             .join()
@@ -704,6 +747,12 @@ fn label_recording(
         Ok((result?, metas))
     })?;
     bar.finish_and_clear();
+    log::info!(
+        "{}: {} scans decoded, labelled and written in {:.2} s",
+        f.id,
+        metas.len(),
+        t_label.elapsed().as_secs_f64()
+    );
     let mut metas = metas;
     metas.sort_by_key(|m| m.scan_index);
     Ok(RecordingState {

@@ -15,6 +15,9 @@ pub struct SelectConfig {
     pub every_m: f64,
     /// Largest σn² and σe² of the pose for a scan to be labelled, m². Default 0.5.
     pub max_variance_m2: f64,
+    /// Leave compressed the chunks of an indexed MCAP bag that cannot hold a due rotation
+    /// (the labels are the same; false reads every chunk). Default true.
+    pub skip_chunks: bool,
 }
 
 impl Default for SelectConfig {
@@ -22,6 +25,7 @@ impl Default for SelectConfig {
         SelectConfig {
             every_m: 10.0,
             max_variance_m2: 0.5,
+            skip_chunks: true,
         }
     }
 }

@@ -3,16 +3,22 @@
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use memmap2::Mmap;
 
-use super::{Message, RecordingError, TopicInfo};
+use super::{Message, Recording, RecordingError, TopicInfo};
 
 pub(crate) struct McapPart {
     pub(crate) path: String,
     map: Mmap,
+    /// Per (chunk offset, channel id): the first and last packet stamp of the channel's
+    /// Velodyne messages in the chunk, noted by [`McapPart::messages_indexed`] while it reads
+    /// around them; a channel with a message that did not parse has no entry.
+    packet_spans: OnceLock<PacketSpans>,
 }
+
+type PacketSpans = BTreeMap<(u64, u16), (i64, i64)>;
 
 impl McapPart {
     pub(crate) fn open(path: &Path, file: std::fs::File) -> Result<Self, RecordingError> {
@@ -28,7 +34,11 @@ impl McapPart {
             msg_index: 0,
             source,
         })?;
-        Ok(McapPart { path: shown, map })
+        Ok(McapPart {
+            path: shown,
+            map,
+            packet_spans: OnceLock::new(),
+        })
     }
 
     /// Channels (topic, schema name) from the summary section when the file has one.
@@ -100,15 +110,15 @@ impl McapPart {
 
 impl McapPart {
     /// The messages `keep(topic, type)` accepts, in stream order with their stream indexes
-    /// (from `base_index`), read from the summary's chunk index with the chunks decompressed
-    /// in parallel (rayon). None when the file has no chunk index, when its chunks do not hold
-    /// every message the statistics count, or when anything fails: the caller then streams,
-    /// which reports errors where they are.
+    /// (from `base_index`), and the file's message count, read from the summary's chunk
+    /// index with the chunks decompressed in parallel (rayon). None when the file has no
+    /// chunk index, when its chunks do not hold every message the statistics count, or when
+    /// anything fails: the caller then streams, which reports errors where they are.
     pub(crate) fn messages_indexed(
         &self,
         keep: &(dyn Fn(&str, &str) -> bool + Sync),
         base_index: u64,
-    ) -> Option<Vec<Message<'static>>> {
+    ) -> Option<(Vec<Message<'static>>, u64)> {
         use rayon::prelude::*;
         let summary = mcap::Summary::read(&self.map).ok()??;
         let total = summary.stats.as_ref()?.message_count;
@@ -126,16 +136,24 @@ impl McapPart {
                 (c.id, (c.topic.as_str().into(), ty.into(), kept))
             })
             .collect();
-        // Per chunk: its message count and the kept messages with their index in the chunk.
+        // Per chunk: its message count, the kept messages with their index in the chunk and
+        // the packet-stamp spans of its Velodyne channels (None: one did not parse).
         type Kept = Vec<(u64, Message<'static>)>;
-        let per_chunk: Vec<(u64, Kept)> = chunks
+        type Spans = BTreeMap<u16, Option<(i64, i64)>>;
+        let per_chunk: Vec<(u64, Kept, Spans)> = chunks
             .par_iter()
-            .map(|index| -> Option<(u64, Kept)> {
+            .map(|index| -> Option<(u64, Kept, Spans)> {
                 let mut count = 0u64;
                 let mut kept = Vec::new();
+                let mut spans = Spans::new();
                 for m in summary.stream_chunk(&self.map, index).ok()? {
                     let m = m.ok()?;
                     let (topic, msg_type, wanted) = names.get(&m.channel.id)?;
+                    if !*wanted && Recording::is_lidar_type(msg_type) {
+                        let span = super::packet_stamp_span(msg_type, &m.data);
+                        let entry = spans.entry(m.channel.id).or_insert(span);
+                        *entry = entry.zip(span).map(|(a, b)| super::span_union(a, b));
+                    }
                     if *wanted {
                         let log_time_ns = i64::try_from(m.log_time).ok()?;
                         kept.push((
@@ -151,23 +169,249 @@ impl McapPart {
                     }
                     count += 1;
                 }
-                Some((count, kept))
+                Some((count, kept, spans))
             })
             .collect::<Option<Vec<_>>>()?;
-        if per_chunk.iter().map(|(n, _)| n).sum::<u64>() != total {
+        if per_chunk.iter().map(|(n, _, _)| n).sum::<u64>() != total {
             return None;
         }
+        let spans: PacketSpans = chunks
+            .iter()
+            .zip(&per_chunk)
+            .flat_map(|(index, (_, _, spans))| {
+                spans.iter().filter_map(|(&channel, span)| {
+                    span.map(|s| ((index.chunk_start_offset, channel), s))
+                })
+            })
+            .collect();
+        // A second call reads the same file to the same spans.
+        let _ = self.packet_spans.set(spans);
         let mut out = Vec::new();
         let mut first = base_index;
-        for (count, kept) in per_chunk {
+        for (count, kept, _) in per_chunk {
             out.extend(kept.into_iter().map(|(k, mut m)| {
                 m.msg_index = first + k;
                 m
             }));
             first += count;
         }
-        Some(out)
+        Some((out, total))
     }
+}
+
+/// One chunk of an indexed MCAP file, from its chunk index and message indexes.
+struct PlannedChunk {
+    index: mcap::records::ChunkIndex,
+    /// Messages in the chunk (all channels).
+    messages: u64,
+    /// Messages of the selected topic in the chunk.
+    selected: u64,
+    /// First and last packet stamp of those messages, when every one of them parsed.
+    span: Option<(i64, i64)>,
+}
+
+/// The first and last packet stamp of a chunk's Velodyne messages → true when none of its
+/// packets is needed.
+pub type SkipSpan<'a> = dyn Fn(i64, i64) -> bool + 'a;
+
+impl McapPart {
+    /// The Velodyne messages of `topic` chunk by chunk from the summary's chunk index, in
+    /// stream order, without decompressing the chunks whose packet-stamp span `skip` rejects
+    /// (asked as each chunk is reached). The spans are those [`McapPart::messages_indexed`]
+    /// noted; a chunk without one is read. None when there are none yet, when the file has
+    /// no message indexes, or when these do not account for every message the statistics
+    /// count: the caller then streams.
+    pub(crate) fn messages_skipping<'a>(
+        &'a self,
+        topic: &str,
+        base_index: u64,
+        skip: &'a SkipSpan<'a>,
+    ) -> Option<SkippingMessages<'a>> {
+        let spans = self.packet_spans.get()?;
+        let summary = mcap::Summary::read(&self.map).ok()??;
+        let total = summary.stats.as_ref()?.message_count;
+        let mut chunks = Vec::with_capacity(summary.chunk_indexes.len());
+        for index in &summary.chunk_indexes {
+            let per_channel = summary.read_message_indexes(&self.map, index).ok()?;
+            let mut messages = 0u64;
+            let mut selected = 0u64;
+            let mut span: Option<Option<(i64, i64)>> = None;
+            for (channel, entries) in &per_channel {
+                messages += entries.len() as u64;
+                if channel.topic == topic && !entries.is_empty() {
+                    selected += entries.len() as u64;
+                    let s = spans.get(&(index.chunk_start_offset, channel.id)).copied();
+                    span = Some(match span {
+                        None => s,
+                        Some(t) => t.zip(s).map(|(a, b)| super::span_union(a, b)),
+                    });
+                }
+            }
+            chunks.push(PlannedChunk {
+                index: index.clone(),
+                messages,
+                selected,
+                span: span.flatten(),
+            });
+        }
+        if chunks.is_empty() || chunks.iter().map(|c| c.messages).sum::<u64>() != total {
+            return None;
+        }
+        chunks.sort_by_key(|c| c.index.chunk_start_offset);
+        let names = summary
+            .channels
+            .values()
+            .map(|c| (c.id, (c.topic.as_str().into(), schema_name(c).into())))
+            .collect();
+        Some(SkippingMessages {
+            part: self,
+            summary,
+            chunks,
+            next_chunk: 0,
+            topic: topic.to_string(),
+            names,
+            first_index: base_index,
+            pending: std::collections::VecDeque::new(),
+            skip,
+            skipped: 0,
+            done: false,
+            end_index: base_index + total,
+        })
+    }
+}
+
+/// [`McapPart::messages_skipping`]: holds one decompressed chunk's selected messages.
+pub(crate) struct SkippingMessages<'a> {
+    part: &'a McapPart,
+    summary: mcap::Summary,
+    chunks: Vec<PlannedChunk>,
+    next_chunk: usize,
+    topic: String,
+    names: BTreeMap<u16, (Arc<str>, Arc<str>)>,
+    /// Stream index of the first message of chunk `next_chunk`.
+    first_index: u64,
+    pending: std::collections::VecDeque<Result<Message<'static>, RecordingError>>,
+    skip: &'a SkipSpan<'a>,
+    skipped: u64,
+    done: bool,
+    end_index: u64,
+}
+
+impl SkippingMessages<'_> {
+    /// Stream index after this part: the chunks account for every message.
+    pub(crate) fn next_index(&self) -> u64 {
+        self.end_index
+    }
+
+    /// Messages of the selected topic in the chunks skipped so far.
+    pub(crate) fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Decompress chunk `k` into `pending`; false on a fatal error (also queued).
+    fn load(&mut self, k: usize) -> bool {
+        let chunk = &self.chunks[k];
+        let path = &self.part.path;
+        let stream = match self.summary.stream_chunk(&self.part.map, &chunk.index) {
+            Ok(s) => s,
+            Err(source) => {
+                self.pending.push_back(Err(RecordingError::Mcap {
+                    path: path.clone(),
+                    msg_index: self.first_index,
+                    source,
+                }));
+                return false;
+            }
+        };
+        for (i, m) in stream.enumerate() {
+            let msg_index = self.first_index + i as u64;
+            let m = match m {
+                Ok(m) => m,
+                Err(mcap::McapError::UnknownChannel(seq, channel)) => {
+                    self.pending
+                        .push_back(Err(unknown_channel(path, msg_index, seq, channel)));
+                    continue;
+                }
+                Err(source) => {
+                    self.pending.push_back(Err(RecordingError::Mcap {
+                        path: path.clone(),
+                        msg_index,
+                        source,
+                    }));
+                    return false;
+                }
+            };
+            if self.topic != m.channel.topic {
+                continue;
+            }
+            let Some((topic, msg_type)) = self.names.get(&m.channel.id).cloned() else {
+                continue;
+            };
+            let log_time_ns = match log_time_ns(path, msg_index, m.log_time) {
+                Ok(t) => t,
+                Err(e) => {
+                    self.pending.push_back(Err(e));
+                    continue;
+                }
+            };
+            self.pending.push_back(Ok(Message {
+                topic,
+                msg_type,
+                log_time_ns,
+                msg_index,
+                data: Cow::Owned(m.data.into_owned()),
+            }));
+        }
+        true
+    }
+}
+
+impl Iterator for SkippingMessages<'_> {
+    type Item = Result<Message<'static>, RecordingError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(m) = self.pending.pop_front() {
+                return Some(m);
+            }
+            if self.done || self.next_chunk >= self.chunks.len() {
+                return None;
+            }
+            let k = self.next_chunk;
+            let c = &self.chunks[k];
+            let unneeded = c.span.is_some_and(|(a, b)| (self.skip)(a, b));
+            let needed = c.selected > 0 && !unneeded;
+            if c.selected > 0 && unneeded {
+                self.skipped += c.selected;
+            }
+            if needed && !self.load(k) {
+                self.done = true;
+            }
+            self.first_index += self.chunks[k].messages;
+            self.next_chunk += 1;
+        }
+    }
+}
+
+/// A message naming a channel the file never defines: skipped, not fatal.
+fn unknown_channel(path: &str, msg_index: u64, seq: u32, channel: u16) -> RecordingError {
+    RecordingError::Corrupt {
+        path: path.to_string(),
+        msg_index,
+        message: format!(
+            "message (sequence {seq}) refers to channel {channel}, which the file never \
+             defines; skipped"
+        ),
+    }
+}
+
+/// A message's log time as signed ns since the epoch.
+fn log_time_ns(path: &str, msg_index: u64, log_time: u64) -> Result<i64, RecordingError> {
+    i64::try_from(log_time).map_err(|_| RecordingError::Corrupt {
+        path: path.to_string(),
+        msg_index,
+        message: format!("log time {log_time} ns is past year 2262"),
+    })
 }
 
 fn schema_name(c: &mcap::Channel<'_>) -> String {
@@ -205,14 +449,7 @@ impl<'a> Iterator for McapMessages<'a> {
                 Ok(m) => m,
                 Err(mcap::McapError::UnknownChannel(seq, channel)) => {
                     self.next_index += 1;
-                    return Some(Err(RecordingError::Corrupt {
-                        path: self.path.to_string(),
-                        msg_index,
-                        message: format!(
-                            "message (sequence {seq}) refers to channel {channel}, which the \
-                             file never defines; skipped"
-                        ),
-                    }));
+                    return Some(Err(unknown_channel(self.path, msg_index, seq, channel)));
                 }
                 Err(source) => {
                     self.stream = None;
@@ -237,12 +474,9 @@ impl<'a> Iterator for McapMessages<'a> {
                     )
                 })
                 .clone();
-            let Ok(log_time_ns) = i64::try_from(m.log_time) else {
-                return Some(Err(RecordingError::Corrupt {
-                    path: self.path.to_string(),
-                    msg_index,
-                    message: format!("log time {} ns is past year 2262", m.log_time),
-                }));
+            let log_time_ns = match log_time_ns(self.path, msg_index, m.log_time) {
+                Ok(t) => t,
+                Err(e) => return Some(Err(e)),
             };
             // MessageStream hands out owned data (decompressed chunk or copy), one at a time.
             return Some(Ok(Message {
@@ -253,5 +487,105 @@ impl<'a> Iterator for McapMessages<'a> {
                 data: Cow::Owned(m.data.into_owned()),
             }));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{velodyne_msgs, PACKET_TYPE};
+    use super::*;
+
+    const MS: i64 = 1_000_000;
+
+    /// VelodynePacket messages on /a every 10 ms (stamped 5 ms before their log time) and
+    /// other messages on /b every 25 ms, over 2 s, in chunks of about 4 KB.
+    fn small_chunks(indexes: bool) -> (tempfile::NamedTempFile, McapPart) {
+        let tmp = tempfile::NamedTempFile::new().unwrap();
+        let mut w = mcap::WriteOptions::new()
+            .chunk_size(Some(4000))
+            .emit_message_indexes(indexes)
+            .create(std::io::BufWriter::new(tmp.reopen().unwrap()))
+            .unwrap();
+        let lidar = w.add_schema(PACKET_TYPE, "ros2msg", b"").unwrap();
+        let other = w.add_schema("t/msg/X", "ros2msg", b"").unwrap();
+        let a = w.add_channel(lidar, "/a", "cdr", &BTreeMap::new()).unwrap();
+        let b = w.add_channel(other, "/b", "cdr", &BTreeMap::new()).unwrap();
+        let mut events: Vec<(i64, u16)> = (0..200).map(|i| (i * 10 * MS, a)).collect();
+        events.extend((0..80).map(|i| (i * 25 * MS + 1, b)));
+        events.sort();
+        for (seq, (t, ch)) in events.into_iter().enumerate() {
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: seq as u32,
+                log_time: t as u64,
+                publish_time: t as u64,
+            };
+            let mut data = vec![0u8, 1, 0, 0];
+            let stamp = t - 5 * MS;
+            data.extend((stamp.div_euclid(1_000_000_000) as i32).to_le_bytes());
+            data.extend((stamp.rem_euclid(1_000_000_000) as u32).to_le_bytes());
+            let mut payload = [0u8; 1206];
+            payload[..4].copy_from_slice(&(seq as u32).to_le_bytes());
+            data.extend(payload);
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+        w.finish().unwrap();
+        drop(w);
+        let part = McapPart::open(tmp.path(), tmp.reopen().unwrap()).unwrap();
+        (tmp, part)
+    }
+
+    /// (stream index, packet stamp, payload).
+    type Row = (u64, i64, Vec<u8>);
+    fn rows<'a>(it: impl Iterator<Item = Result<Message<'a>, RecordingError>>) -> Vec<Row> {
+        it.map(|m| {
+            let m = m.unwrap();
+            assert_eq!(&*m.topic, "/a");
+            let (stamp, _) = velodyne_msgs::parse_packet(&m.data).unwrap();
+            (m.msg_index, stamp, m.data.to_vec())
+        })
+        .collect()
+    }
+
+    fn inputs_pass(part: &McapPart) {
+        let keep = |_: &str, ty: &str| !Recording::is_lidar_type(ty);
+        let (kept, count) = part.messages_indexed(&keep, 0).unwrap();
+        assert_eq!((kept.len(), count), (80, 280));
+    }
+
+    #[test]
+    fn skipped_chunks_leave_the_rest_of_the_stream_as_streamed() {
+        let (_tmp, part) = small_chunks(true);
+        // Needed: packets stamped up to 0.5 s and from 1.2 s on.
+        let skip = |a: i64, b: i64| a > 500 * MS && b < 1200 * MS;
+        // No spans before the inputs pass noted them: the caller streams.
+        assert!(part.messages_skipping("/a", 7, &skip).is_none());
+        inputs_pass(&part);
+        let streamed = rows(part.messages(Some("/a"), 7));
+        assert_eq!(streamed.len(), 200);
+        let mut it = part.messages_skipping("/a", 7, &skip).unwrap();
+        let got = rows(&mut it);
+        // Every needed packet is there with its stream index; nothing else is invented.
+        assert!(streamed
+            .iter()
+            .filter(|r| !skip(r.1, r.1))
+            .all(|r| got.contains(r)));
+        assert!(got.iter().all(|r| streamed.contains(r)));
+        // What is missing lies in the skipped span, in whole chunks, counted.
+        let missing: Vec<&Row> = streamed.iter().filter(|r| !got.contains(r)).collect();
+        assert!(missing.iter().all(|r| skip(r.1, r.1)));
+        assert!(missing.len() > 30, "{} skipped", missing.len());
+        assert_eq!(it.skipped(), missing.len() as u64);
+        assert_eq!(it.next_index(), 7 + 280);
+        // A filter that skips nothing reads everything.
+        let all = rows(part.messages_skipping("/a", 7, &|_, _| false).unwrap());
+        assert_eq!(all, streamed);
+    }
+
+    #[test]
+    fn without_message_indexes_the_caller_streams() {
+        let (_tmp, part) = small_chunks(false);
+        inputs_pass(&part);
+        assert!(part.messages_skipping("/a", 0, &|_, _| true).is_none());
     }
 }

@@ -31,6 +31,7 @@ pub mod pcap;
 pub mod velodyne_msgs;
 
 pub use cdr::{CdrError, CdrReader};
+pub use mcap_file::SkipSpan;
 pub use pcap::Ports;
 pub use velodyne_msgs::{ScanView, PACKET_TYPE, SCAN_TYPE};
 
@@ -519,35 +520,49 @@ impl Recording {
     }
 
     /// [`Recording::messages`]`(None)` without the messages `keep(topic, type)` rejects (its
-    /// errors kept), collected: a single MCAP file with a chunk index has its chunks
-    /// decompressed in parallel, else the stream is read. For passes over the small topics
-    /// (GNSS, IMU, CAN, tf) of a bag whose bytes are mostly Velodyne packets.
+    /// errors kept), collected: each MCAP file (of a split bag too) with a chunk index has
+    /// its chunks decompressed in parallel, other parts are streamed. For passes over the
+    /// small topics (GNSS, IMU, CAN, tf) of a bag whose bytes are mostly Velodyne packets;
+    /// on the way it notes each chunk's Velodyne packet stamps for
+    /// [`Recording::lidar_packets_skipping`].
     pub fn messages_kept(
         &self,
         keep: &(dyn Fn(&str, &str) -> bool + Sync),
     ) -> Result<KeptMessages, RecordingError> {
-        if let [Part::Mcap(p)] = self.parts.as_slice() {
-            if let Some(v) = p.messages_indexed(keep, 0) {
-                return Ok(KeptMessages {
-                    messages: v.into_iter().map(Ok).collect(),
-                    indexed: true,
-                });
+        let mut messages = Vec::new();
+        let mut indexed = true;
+        let mut base_index = 0u64;
+        for (i, part) in self.parts.iter().enumerate() {
+            if let Part::Mcap(p) = part {
+                if let Some((v, count)) = p.messages_indexed(keep, base_index) {
+                    messages.extend(v.into_iter().map(Ok));
+                    base_index += count;
+                    continue;
+                }
             }
+            indexed = false;
+            let mut stream = Messages::new(self, None);
+            stream.part = i;
+            stream.end_part = i + 1;
+            stream.base_index = base_index;
+            messages.extend(
+                stream
+                    .by_ref()
+                    .filter(|m| m.as_ref().map_or(true, |m| keep(&m.topic, &m.msg_type)))
+                    .map(|m| {
+                        m.map(|m| Message {
+                            data: Cow::Owned(m.data.into_owned()),
+                            ..m
+                        })
+                    }),
+            );
+            // A fatal error ends the whole stream, as in `messages`.
+            if stream.stats.truncated {
+                break;
+            }
+            base_index = stream.base_index;
         }
-        let messages = self
-            .messages(None)?
-            .filter(|m| m.as_ref().map_or(true, |m| keep(&m.topic, &m.msg_type)))
-            .map(|m| {
-                m.map(|m| Message {
-                    data: Cow::Owned(m.data.into_owned()),
-                    ..m
-                })
-            })
-            .collect();
-        Ok(KeptMessages {
-            messages,
-            indexed: false,
-        })
+        Ok(KeptMessages { messages, indexed })
     }
 
     /// Whether messages of `msg_type` carry Velodyne data packets.
@@ -628,6 +643,21 @@ impl Recording {
         })
     }
 
+    /// [`Recording::lidar_packets`] for a reader that needs only some spans of time: the
+    /// chunks of an indexed MCAP file whose packet-stamp span `skip(first_ns, last_ns)`
+    /// rejects (asked as each chunk is reached) are not decompressed; their messages count
+    /// in [`StreamStats::skipped`]. The spans are noted by [`Recording::messages_kept`]; before
+    /// it ran, and for other recordings, everything is read.
+    pub fn lidar_packets_skipping<'a>(
+        &'a self,
+        topic: Option<&str>,
+        skip: &'a SkipSpan<'a>,
+    ) -> Result<LidarPackets<'a>, RecordingError> {
+        let mut packets = self.lidar_packets(topic)?;
+        packets.messages.skip = Some(skip);
+        Ok(packets)
+    }
+
     /// NMEA sentences of Velodyne position packets (pcap/pcapng only).
     pub fn position_packets(&self) -> Result<PositionPackets<'_>, RecordingError> {
         if !matches!(self.format, Format::Pcap | Format::PcapNg) {
@@ -649,7 +679,8 @@ impl Recording {
 pub struct KeptMessages {
     /// The kept messages and the stream's errors, in stream order.
     pub messages: Vec<Result<Message<'static>, RecordingError>>,
-    /// True when read from the MCAP chunk index (in parallel), false when streamed.
+    /// True when every part was read from its MCAP chunk index (in parallel), false when
+    /// some were streamed.
     pub indexed: bool,
 }
 
@@ -662,10 +693,14 @@ pub struct StreamStats {
     pub errors: u64,
     /// True when a fatal error ended the stream early.
     pub truncated: bool,
+    /// Messages of the selected topic(s) in MCAP chunks left compressed because the caller's
+    /// span filter needed none of them.
+    pub skipped: u64,
 }
 
 enum PartMessages<'a> {
     Mcap(Box<mcap_file::McapMessages<'a>>),
+    McapSkipping(Box<mcap_file::SkippingMessages<'a>>),
     Db3(db3::Db3Messages<'a>),
     Pcap(pcap::UdpMessages<'a>),
 }
@@ -674,6 +709,7 @@ impl PartMessages<'_> {
     fn next_index(&self) -> u64 {
         match self {
             PartMessages::Mcap(m) => m.next_index(),
+            PartMessages::McapSkipping(m) => m.next_index(),
             PartMessages::Db3(m) => m.next_index(),
             PartMessages::Pcap(m) => m.next_index(),
         }
@@ -689,6 +725,9 @@ pub struct Messages<'a> {
     base_index: u64,
     done: bool,
     stats: StreamStats,
+    skip: Option<&'a SkipSpan<'a>>,
+    /// Parts from `end_part` on are not read.
+    end_part: usize,
 }
 
 impl<'a> Messages<'a> {
@@ -701,17 +740,30 @@ impl<'a> Messages<'a> {
             base_index: 0,
             done: false,
             stats: StreamStats::default(),
+            skip: None,
+            end_part: rec.parts.len(),
         }
     }
 
     pub fn stats(&self) -> StreamStats {
-        self.stats
+        let mut s = self.stats;
+        if let Some(PartMessages::McapSkipping(m)) = &self.current {
+            s.skipped += m.skipped();
+        }
+        s
     }
 
     fn open_part(&self, i: usize) -> PartMessages<'a> {
         let topic = self.topic.as_deref();
         match &self.rec.parts[i] {
-            Part::Mcap(p) => PartMessages::Mcap(Box::new(p.messages(topic, self.base_index))),
+            Part::Mcap(p) => match self
+                .skip
+                .zip(topic)
+                .and_then(|(skip, t)| p.messages_skipping(t, self.base_index, skip))
+            {
+                Some(m) => PartMessages::McapSkipping(Box::new(m)),
+                None => PartMessages::Mcap(Box::new(p.messages(topic, self.base_index))),
+            },
             Part::Db3(p) => PartMessages::Db3(p.messages(topic, self.base_index)),
             Part::Pcap(p) => {
                 let port = topic.and_then(|t| t.strip_prefix("udp/")?.parse::<u16>().ok());
@@ -727,7 +779,7 @@ impl<'a> Iterator for Messages<'a> {
     fn next(&mut self) -> Option<Self::Item> {
         while !self.done {
             if self.current.is_none() {
-                if self.part >= self.rec.parts.len() {
+                if self.part >= self.end_part {
                     self.done = true;
                     return None;
                 }
@@ -736,6 +788,7 @@ impl<'a> Iterator for Messages<'a> {
             let cur = self.current.as_mut()?;
             let item = match cur {
                 PartMessages::Mcap(m) => m.next(),
+                PartMessages::McapSkipping(m) => m.next(),
                 PartMessages::Db3(m) => m.next(),
                 PartMessages::Pcap(m) => m.next(),
             };
@@ -753,6 +806,9 @@ impl<'a> Iterator for Messages<'a> {
                     return Some(Err(e));
                 }
                 None => {
+                    if let PartMessages::McapSkipping(m) = cur {
+                        self.stats.skipped += m.skipped();
+                    }
                     self.base_index = cur.next_index();
                     self.current = None;
                     self.part += 1;
@@ -922,6 +978,25 @@ impl Iterator for PositionPackets<'_> {
                     nmea,
                 }),
         )
+    }
+}
+
+/// The smallest [first, last] span holding both.
+pub(crate) fn span_union(a: (i64, i64), b: (i64, i64)) -> (i64, i64) {
+    (a.0.min(b.0), a.1.max(b.1))
+}
+
+/// First and last packet stamp of a Velodyne message (`VelodyneScan` or `VelodynePacket`);
+/// None when it does not parse or holds no packet.
+pub(crate) fn packet_stamp_span(msg_type: &str, data: &[u8]) -> Option<(i64, i64)> {
+    match msg_type {
+        SCAN_TYPE => ScanView::parse(data)
+            .ok()?
+            .packets()
+            .map(|(t, _)| (t, t))
+            .reduce(span_union),
+        PACKET_TYPE => velodyne_msgs::parse_packet(data).ok().map(|(t, _)| (t, t)),
+        _ => None,
     }
 }
 
