@@ -220,18 +220,23 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             ..
         } = open_drive(&f.path, &maps, &cfg).with_context(|| f.path.display().to_string())?;
         let sensor_height_m = inputs.extrinsics.lidar_in_base.t[2] as f32;
-        let wanted: Vec<i64> = state.scans.iter().map(|s| s.stamp_ns).collect();
+        let mut wanted: Vec<i64> = state.scans.iter().map(|s| s.stamp_ns).collect();
+        wanted.sort_unstable();
         let mut buffer: VecDeque<Vec<TruthPoint>> = VecDeque::new();
         let mut truth_done = false;
         let mut failure: Option<anyhow::Error> = None;
 
-        let mut due = |t: i64| {
-            wanted
-                .iter()
-                .any(|&s| t >= s - 250_000_000 && t <= s + 250_000_000)
+        // Whether a scan's ±0.25 s window meets [a, b]: the first scan stamp at or after
+        // a − 0.25 s is at most b + 0.25 s.
+        let meets = |a: i64, b: i64| {
+            let i = wanted.partition_point(|&s| s < a - 250_000_000);
+            wanted.get(i).is_some_and(|&s| s <= b + 250_000_000)
         };
+        let mut due = |t: i64| meets(t, t);
+        // Chunks whose packets all lie outside every scan's window need not be read.
+        let never_due = |a: i64, b: i64| cfg.select.skip_chunks && !meets(a, b);
         let mut on_scan = |scan: Scan| -> Result<(), String> {
-            if !wanted.contains(&scan.start_ns) || failure.is_some() {
+            if wanted.binary_search(&scan.start_ns).is_err() || failure.is_some() {
                 return Ok(());
             }
             // Truth rows of this rotation (the simulator's messages may cut elsewhere).
@@ -329,7 +334,14 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             bar.inc(1);
             Ok(())
         };
-        pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, &mut on_scan)?;
+        pipeline::decode_selected(
+            &rec,
+            None,
+            &cfg.decode,
+            &mut due,
+            Some(&never_due),
+            &mut on_scan,
+        )?;
         if let Some(e) = failure {
             return Err(e);
         }
