@@ -306,18 +306,14 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let store = Store::open(&args.out, &args.name)
         .with_context(|| format!("cannot open dataset {}", args.name))?;
 
-    let t_hash = Instant::now();
+    let t_hash = Phase::start();
     let mut keys = Vec::new();
     for f in &found {
         let h = store::hash_path(&f.path)
             .with_context(|| format!("cannot read {}", f.path.display()))?;
         keys.push(store::hash_str(&format!("{h}/{maps_key}/{settings}")));
     }
-    log::info!(
-        "{} recording(s) hashed in {:.2} s",
-        found.len(),
-        t_hash.elapsed().as_secs_f64()
-    );
+    log::info!("{} recording(s) hashed in {}", found.len(), t_hash.done());
     let ids: Vec<String> = found.iter().map(|f| f.id.clone()).collect();
 
     // Nothing changed: nothing to do.
@@ -406,7 +402,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .transpose()?
         .unwrap_or(0);
     let layout = ImageLayout { rows, ..layout };
-    let t_finalize = Instant::now();
+    let t_finalize = Phase::start();
     let manifest = manifest::finalize(
         &store.staging_dir,
         &states,
@@ -422,18 +418,53 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         },
     )?;
     log::info!(
-        "dataset.parquet, splits, statistics and exports in {:.2} s",
-        t_finalize.elapsed().as_secs_f64()
+        "dataset.parquet, splits, statistics and exports in {}",
+        t_finalize.done()
     );
-    let t_commit = Instant::now();
+    let t_commit = Phase::start();
     store.commit().context("cannot swap the new dataset in")?;
     log::info!(
-        "staging folder synced and swapped in in {:.2} s",
-        t_commit.elapsed().as_secs_f64()
+        "staging folder synced and swapped in in {}",
+        t_commit.done()
     );
     report(
         &args, ctx, &manifest, false, relabelled, reused, &ignored, failed, t0,
     )
+}
+
+/// Wall and process CPU time of one phase of a run, for `-v` logs: CPU near 2× wall on two
+/// cores means the phase keeps both busy.
+struct Phase {
+    wall: Instant,
+    cpu_s: f64,
+}
+
+impl Phase {
+    fn start() -> Phase {
+        Phase {
+            wall: Instant::now(),
+            cpu_s: process_cpu_s(),
+        }
+    }
+
+    fn done(&self) -> String {
+        format!(
+            "{:.2} s ({:.2} s CPU)",
+            self.wall.elapsed().as_secs_f64(),
+            process_cpu_s() - self.cpu_s
+        )
+    }
+}
+
+/// User + system CPU time of this process so far, s (0 when the OS does not say).
+fn process_cpu_s() -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0.0;
+    }
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(u.ru_utime) + s(u.ru_stime)
 }
 
 fn scan_rows(dir: &Path, s: &ScanMeta) -> anyhow::Result<usize> {
@@ -616,7 +647,7 @@ fn label_recording(
     pool: &rayon::ThreadPool,
     ctx: &Ctx,
 ) -> anyhow::Result<RecordingState> {
-    let t_open = Instant::now();
+    let t_open = Phase::start();
     let Drive {
         rec,
         inputs,
@@ -626,12 +657,8 @@ fn label_recording(
         trajectory,
         track,
     } = open_drive(&f.path, maps, cfg)?;
-    log::info!(
-        "{}: inputs, map and trajectory in {:.2} s",
-        f.id,
-        t_open.elapsed().as_secs_f64()
-    );
-    let t_label = Instant::now();
+    log::info!("{}: inputs, map and trajectory in {}", f.id, t_open.done());
+    let t_label = Phase::start();
     let odo = Odometer::new(&track);
     let crs = projector.crs().to_string();
     // base_link lies on the ground under the vehicle (REP 105), so the lidar's height in it
@@ -748,10 +775,10 @@ fn label_recording(
     })?;
     bar.finish_and_clear();
     log::info!(
-        "{}: {} scans decoded, labelled and written in {:.2} s",
+        "{}: {} scans decoded, labelled and written in {}",
         f.id,
         metas.len(),
-        t_label.elapsed().as_secs_f64()
+        t_label.done()
     );
     let mut metas = metas;
     metas.sort_by_key(|m| m.scan_index);

@@ -83,6 +83,21 @@ pub fn sync_file(file: &File) -> io::Result<()> {
     Ok(())
 }
 
+/// Start writing back what is written of a file still being written, when syncing is deferred
+/// (a no-op otherwise: the file is fsynced when closed). For large files such as
+/// `dataset.parquet`, whose pages would otherwise all wait for the final [`sync_tree`].
+pub fn start_writeback(file: &File) {
+    if !DEFER_SYNC.load(Ordering::SeqCst) {
+        return;
+    }
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        // SAFETY: as in sync_file.
+        unsafe { libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
+    }
+}
+
 /// Flush everything written to the filesystem holding `dir` (Linux `syncfs`), then the folder
 /// entry itself.
 pub fn sync_tree(dir: &Path) -> io::Result<()> {

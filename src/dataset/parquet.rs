@@ -311,6 +311,7 @@ impl DatasetWriter {
             c.append_to_row_group(&mut rg).map_err(pe)?;
         }
         rg.close().map_err(pe)?;
+        super::start_writeback(w.inner().get_ref());
         self.row_groups += 1;
         self.pending.clear();
         Ok(())

@@ -146,16 +146,22 @@ impl McapPart {
                 let mut count = 0u64;
                 let mut kept = Vec::new();
                 let mut spans = Spans::new();
-                for m in summary.stream_chunk(&self.map, index).ok()? {
-                    let m = m.ok()?;
-                    let (topic, msg_type, wanted) = names.get(&m.channel.id)?;
+                let mut ok = true;
+                let read = for_each_chunk_message(&summary, &self.map, index, &mut |m| {
+                    let Some((topic, msg_type, wanted)) = names.get(&m.channel_id) else {
+                        ok = false;
+                        return false;
+                    };
                     if !*wanted && Recording::is_lidar_type(msg_type) {
-                        let span = super::packet_stamp_span(msg_type, &m.data);
-                        let entry = spans.entry(m.channel.id).or_insert(span);
+                        let span = super::packet_stamp_span(msg_type, m.data);
+                        let entry = spans.entry(m.channel_id).or_insert(span);
                         *entry = entry.zip(span).map(|(a, b)| super::span_union(a, b));
                     }
                     if *wanted {
-                        let log_time_ns = i64::try_from(m.log_time).ok()?;
+                        let Ok(log_time_ns) = i64::try_from(m.log_time) else {
+                            ok = false;
+                            return false;
+                        };
                         kept.push((
                             count,
                             Message {
@@ -163,13 +169,14 @@ impl McapPart {
                                 msg_type: msg_type.clone(),
                                 log_time_ns,
                                 msg_index: 0,
-                                data: Cow::Owned(m.data.into_owned()),
+                                data: Cow::Owned(m.data.to_vec()),
                             },
                         ));
                     }
                     count += 1;
-                }
-                Some((count, kept, spans))
+                    true
+                });
+                (read.is_ok() && ok).then_some((count, kept, spans))
             })
             .collect::<Option<Vec<_>>>()?;
         if per_chunk.iter().map(|(n, _, _)| n).sum::<u64>() != total {
@@ -197,6 +204,129 @@ impl McapPart {
         }
         Some((out, total))
     }
+}
+
+/// Largest chunk decompressed in one buffer; larger ones (or a corrupt size) stream.
+const ONE_SHOT_LIMIT_BYTES: u64 = 1 << 30;
+
+/// One message record of a chunk: its channel id (unchecked), header fields and payload.
+struct ChunkMessage<'b> {
+    channel_id: u16,
+    sequence: u32,
+    log_time: u64,
+    data: &'b [u8],
+}
+
+/// Calls `f` with each message record of the chunk `index` points at, in record order, until
+/// it returns false. zstd and uncompressed chunks are decompressed in one call into one
+/// buffer and their records borrowed from it: `Summary::stream_chunk` feeds zstd through a
+/// small window and copies every record out, which made decompression a fifth of a labelling
+/// run's CPU. Other compressions (lz4) go through `stream_chunk`. The uncompressed CRC is
+/// checked when the chunk has one, as `stream_chunk` does. Records of unknown channels are
+/// passed on: the caller names them.
+fn for_each_chunk_message(
+    summary: &mcap::Summary,
+    map: &[u8],
+    index: &mcap::records::ChunkIndex,
+    f: &mut dyn FnMut(ChunkMessage<'_>) -> bool,
+) -> mcap::McapResult<()> {
+    use mcap::records::{op, Record};
+    use mcap::McapError;
+    let start = usize::try_from(index.chunk_start_offset).map_err(|_| McapError::BadIndex)?;
+    let end = index
+        .chunk_start_offset
+        .checked_add(index.chunk_length)
+        .and_then(|e| usize::try_from(e).ok())
+        .filter(|&e| e <= map.len() && start.saturating_add(9) <= e)
+        .ok_or(McapError::BadIndex)?;
+    let (header, data) = match mcap::parse_record(op::CHUNK, &map[start + 9..end])? {
+        Record::Chunk { header, data } => (header, data),
+        _ => return Err(McapError::BadIndex),
+    };
+    let owned;
+    let records: &[u8] = match header.compression.as_str() {
+        "" => &data,
+        "zstd" if header.uncompressed_size <= ONE_SHOT_LIMIT_BYTES => {
+            let size = usize::try_from(header.uncompressed_size)
+                .map_err(|_| McapError::ChunkTooLarge(header.uncompressed_size))?;
+            owned = zstd::bulk::decompress(&data, size)
+                .map_err(|e| McapError::DecompressionError(e.to_string()))?;
+            &owned
+        }
+        _ => {
+            for m in summary.stream_chunk(map, index)? {
+                let cm = match &m {
+                    Ok(m) => ChunkMessage {
+                        channel_id: m.channel.id,
+                        sequence: m.sequence,
+                        log_time: m.log_time,
+                        data: &m.data,
+                    },
+                    Err(McapError::UnknownChannel(sequence, channel_id)) => ChunkMessage {
+                        channel_id: *channel_id,
+                        sequence: *sequence,
+                        log_time: 0,
+                        data: &[],
+                    },
+                    Err(_) => return m.map(|_| ()),
+                };
+                if !f(cm) {
+                    break;
+                }
+            }
+            return Ok(());
+        }
+    };
+    if records.len() as u64 != header.uncompressed_size {
+        return Err(McapError::DecompressionError(format!(
+            "chunk holds {} bytes, its header says {}",
+            records.len(),
+            header.uncompressed_size
+        )));
+    }
+    if header.uncompressed_crc != 0 {
+        let calculated = crc32fast::hash(records);
+        if calculated != header.uncompressed_crc {
+            return Err(McapError::BadChunkCrc {
+                saved: header.uncompressed_crc,
+                calculated,
+            });
+        }
+    }
+    let mut rest = records;
+    while !rest.is_empty() {
+        if rest.len() < 9 {
+            return Err(McapError::UnexpectedEoc);
+        }
+        let opcode = rest[0];
+        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+        let body_end = usize::try_from(len)
+            .ok()
+            .and_then(|l| l.checked_add(9))
+            .filter(|&e| e <= rest.len())
+            .ok_or(McapError::UnexpectedEoc)?;
+        let body = &rest[9..body_end];
+        rest = &rest[body_end..];
+        if opcode != op::MESSAGE {
+            continue;
+        }
+        let Record::Message { header, data } = mcap::parse_record(op::MESSAGE, body)? else {
+            return Err(McapError::UnexpectedEoc);
+        };
+        let Cow::Borrowed(data) = data else {
+            return Err(McapError::UnexpectedEoc);
+        };
+        let go_on = f(ChunkMessage {
+            channel_id: header.channel_id,
+            sequence: header.sequence,
+            log_time: header.log_time,
+            data,
+        });
+        if !go_on {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// One chunk of an indexed MCAP file, from its chunk index and message indexes.
@@ -312,57 +442,46 @@ impl SkippingMessages<'_> {
     fn load(&mut self, k: usize) -> bool {
         let chunk = &self.chunks[k];
         let path = &self.part.path;
-        let stream = match self.summary.stream_chunk(&self.part.map, &chunk.index) {
-            Ok(s) => s,
+        let (first_index, topic, names) = (self.first_index, &self.topic, &self.names);
+        let pending = &mut self.pending;
+        let mut i = 0u64;
+        let read = for_each_chunk_message(&self.summary, &self.part.map, &chunk.index, &mut |m| {
+            let msg_index = first_index + i;
+            i += 1;
+            let Some((t, msg_type)) = names.get(&m.channel_id) else {
+                pending.push_back(Err(unknown_channel(
+                    path,
+                    msg_index,
+                    m.sequence,
+                    m.channel_id,
+                )));
+                return true;
+            };
+            if **t != **topic {
+                return true;
+            }
+            pending.push_back(log_time_ns(path, msg_index, m.log_time).map(|log_time_ns| {
+                Message {
+                    topic: t.clone(),
+                    msg_type: msg_type.clone(),
+                    log_time_ns,
+                    msg_index,
+                    data: Cow::Owned(m.data.to_vec()),
+                }
+            }));
+            true
+        });
+        match read {
+            Ok(()) => true,
             Err(source) => {
-                self.pending.push_back(Err(RecordingError::Mcap {
+                pending.push_back(Err(RecordingError::Mcap {
                     path: path.clone(),
-                    msg_index: self.first_index,
+                    msg_index: first_index + i,
                     source,
                 }));
-                return false;
+                false
             }
-        };
-        for (i, m) in stream.enumerate() {
-            let msg_index = self.first_index + i as u64;
-            let m = match m {
-                Ok(m) => m,
-                Err(mcap::McapError::UnknownChannel(seq, channel)) => {
-                    self.pending
-                        .push_back(Err(unknown_channel(path, msg_index, seq, channel)));
-                    continue;
-                }
-                Err(source) => {
-                    self.pending.push_back(Err(RecordingError::Mcap {
-                        path: path.clone(),
-                        msg_index,
-                        source,
-                    }));
-                    return false;
-                }
-            };
-            if self.topic != m.channel.topic {
-                continue;
-            }
-            let Some((topic, msg_type)) = self.names.get(&m.channel.id).cloned() else {
-                continue;
-            };
-            let log_time_ns = match log_time_ns(path, msg_index, m.log_time) {
-                Ok(t) => t,
-                Err(e) => {
-                    self.pending.push_back(Err(e));
-                    continue;
-                }
-            };
-            self.pending.push_back(Ok(Message {
-                topic,
-                msg_type,
-                log_time_ns,
-                msg_index,
-                data: Cow::Owned(m.data.into_owned()),
-            }));
         }
-        true
     }
 }
 
@@ -500,10 +619,13 @@ mod tests {
     /// VelodynePacket messages on /a every 10 ms (stamped 5 ms before their log time) and
     /// other messages on /b every 25 ms, over 2 s, in chunks of about 4 KB.
     fn small_chunks(indexes: bool) -> (tempfile::NamedTempFile, McapPart) {
+        small_chunks_with(mcap::WriteOptions::new().emit_message_indexes(indexes))
+    }
+
+    fn small_chunks_with(options: mcap::WriteOptions) -> (tempfile::NamedTempFile, McapPart) {
         let tmp = tempfile::NamedTempFile::new().unwrap();
-        let mut w = mcap::WriteOptions::new()
+        let mut w = options
             .chunk_size(Some(4000))
-            .emit_message_indexes(indexes)
             .create(std::io::BufWriter::new(tmp.reopen().unwrap()))
             .unwrap();
         let lidar = w.add_schema(PACKET_TYPE, "ros2msg", b"").unwrap();
@@ -580,6 +702,103 @@ mod tests {
         // A filter that skips nothing reads everything.
         let all = rows(part.messages_skipping("/a", 7, &|_, _| false).unwrap());
         assert_eq!(all, streamed);
+    }
+
+    /// (channel, sequence, log time, payload) of every message of every chunk, through
+    /// `for_each_chunk_message` and through mcap's `stream_chunk` (the oracle).
+    type Record = (u16, u32, u64, Vec<u8>);
+    fn both_readers(part: &McapPart) -> (Vec<Record>, Vec<Record>) {
+        let summary = mcap::Summary::read(&part.map).unwrap().unwrap();
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        for index in &summary.chunk_indexes {
+            for_each_chunk_message(&summary, &part.map, index, &mut |m| {
+                ours.push((m.channel_id, m.sequence, m.log_time, m.data.to_vec()));
+                true
+            })
+            .unwrap();
+            for m in summary.stream_chunk(&part.map, index).unwrap() {
+                let m = m.unwrap();
+                theirs.push((m.channel.id, m.sequence, m.log_time, m.data.to_vec()));
+            }
+        }
+        (ours, theirs)
+    }
+
+    #[test]
+    fn one_shot_chunks_hold_what_streamed_chunks_hold() {
+        use mcap::Compression;
+        for compression in [Some(Compression::Zstd), None, Some(Compression::Lz4)] {
+            let (_tmp, part) =
+                small_chunks_with(mcap::WriteOptions::new().compression(compression));
+            let (ours, theirs) = both_readers(&part);
+            assert_eq!(ours.len(), 280, "{compression:?}");
+            assert_eq!(ours, theirs, "{compression:?}");
+        }
+    }
+
+    /// Offset of the first record inside the first chunk of an uncompressed file (the chunk
+    /// header: 3 × u64, u32 CRC, empty compression string, u64 records length).
+    fn first_record(part: &McapPart) -> (mcap::Summary, usize) {
+        let summary = mcap::Summary::read(&part.map).unwrap().unwrap();
+        let start = summary
+            .chunk_indexes
+            .iter()
+            .map(|c| c.chunk_start_offset)
+            .min()
+            .unwrap() as usize;
+        (summary, start + 9 + 8 * 3 + 4 + 4 + 8)
+    }
+
+    fn first_chunk_error(summary: &mcap::Summary, map: &[u8]) -> mcap::McapError {
+        let index = summary
+            .chunk_indexes
+            .iter()
+            .min_by_key(|c| c.chunk_start_offset)
+            .unwrap();
+        for_each_chunk_message(summary, map, index, &mut |_| true).unwrap_err()
+    }
+
+    #[test]
+    fn corrupt_chunks_are_errors_not_garbage() {
+        // A flipped payload byte fails the chunk CRC.
+        let (_tmp, part) = small_chunks_with(mcap::WriteOptions::new().compression(None));
+        let (summary, at) = first_record(&part);
+        let mut bytes = part.map.to_vec();
+        let last = at + 9 + 22 + 100;
+        bytes[last] ^= 0xff;
+        assert!(matches!(
+            first_chunk_error(&summary, &bytes),
+            mcap::McapError::BadChunkCrc { .. }
+        ));
+        // Without a CRC, a record length past the chunk's end is a truncated chunk.
+        let (_tmp, part) = small_chunks_with(
+            mcap::WriteOptions::new()
+                .compression(None)
+                .calculate_chunk_crcs(false),
+        );
+        let (summary, at) = first_record(&part);
+        let mut bytes = part.map.to_vec();
+        use mcap::records::op;
+        assert!([op::SCHEMA, op::CHANNEL, op::MESSAGE].contains(&bytes[at]));
+        bytes[at + 1..at + 9].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(matches!(
+            first_chunk_error(&summary, &bytes),
+            mcap::McapError::UnexpectedEoc
+        ));
+        // Damaged zstd data is an error too.
+        let (_tmp, part) = small_chunks(true);
+        let summary = mcap::Summary::read(&part.map).unwrap().unwrap();
+        let index = summary
+            .chunk_indexes
+            .iter()
+            .min_by_key(|c| c.chunk_start_offset)
+            .unwrap();
+        let mut bytes = part.map.to_vec();
+        let mid = (index.chunk_start_offset + index.chunk_length / 2) as usize;
+        for b in &mut bytes[mid..mid + 64] {
+            *b ^= 0x5a;
+        }
+        assert!(for_each_chunk_message(&summary, &bytes, index, &mut |_| true).is_err());
     }
 
     #[test]
