@@ -1,5 +1,7 @@
 //! Recording input throughput: packets streamed per second from MCAP (zstd), db3 and pcap.
-//! Real captures from ../shared/data/real when present, plus a generated 100-scan bag.
+//! Real captures from ../shared/data/real when present, plus a generated 100-scan bag, also
+//! read as `labeler run` reads an indexed MCAP: the inputs pass over every chunk, then the
+//! Velodyne pass chunk by chunk (skipping nothing here).
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -27,6 +29,19 @@ fn stream(path: &Path) -> u64 {
     n
 }
 
+fn two_passes(path: &Path) -> u64 {
+    let rec = recording::open(path).unwrap();
+    let kept = rec
+        .messages_kept(&|_, ty| !recording::Recording::is_lidar_type(ty))
+        .unwrap();
+    assert!(kept.indexed, "the generated bag has a chunk index");
+    let mut n = kept.messages.len() as u64;
+    for p in rec.lidar_packets_skipping(None, &|_, _| false).unwrap() {
+        n += u64::from(black_box(p.unwrap()).data[100]);
+    }
+    n
+}
+
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("recording");
     let dir = tempfile::tempdir().unwrap();
@@ -43,6 +58,7 @@ fn bench(c: &mut Criterion) {
     let db3 = dir.path().join("gen.db3");
     common::write_mcap(&mcap, &topics);
     common::write_db3(&db3, &topics);
+    let mcap_path = mcap.clone();
     let mut cases = vec![
         ("generated_mcap_15100", mcap, 15_100),
         ("generated_db3_15100", db3, 15_100),
@@ -57,6 +73,10 @@ fn bench(c: &mut Criterion) {
             None => eprintln!("skipped {name}: {file} not found under ../shared/data/real"),
         }
     }
+    g.throughput(Throughput::Elements(15_100));
+    g.bench_function("generated_mcap_15100_two_passes", |b| {
+        b.iter(|| two_passes(&mcap_path))
+    });
     for (name, path, packets) in cases {
         g.throughput(Throughput::Elements(packets));
         g.bench_function(name, |b| b.iter(|| stream(&path)));
