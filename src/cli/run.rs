@@ -680,7 +680,10 @@ fn label_recording(
     let mut skips = SkipCounts::new();
     let mut candidates = 0u64;
     let mut next_k = 0u64;
-    let (tx, rx) = mpsc::sync_channel::<Job>(2 * pool.current_num_threads().max(1));
+    // Room for the decoder to run ahead (a decoded rotation is about 2 MB): through a stretch of
+    // rotations the variance gate refuses, the workers label the backlog instead of idling.
+    let queue = (2 * pool.current_num_threads()).max(32);
+    let (tx, rx) = mpsc::sync_channel::<Job>(queue);
     let channels = pipeline::labelled_channels();
 
     let (decoded, metas) = std::thread::scope(|s| -> anyhow::Result<_> {
