@@ -73,13 +73,7 @@ pub fn sync_file(file: &File) -> io::Result<()> {
     if !DEFER_SYNC.load(Ordering::SeqCst) {
         return file.sync_all();
     }
-    #[cfg(target_os = "linux")]
-    {
-        use std::os::fd::AsRawFd;
-        // SAFETY: a valid open descriptor; the call reads no memory of ours. A failure only
-        // means the writeback starts later: sync_tree still makes the file durable.
-        unsafe { libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
-    }
+    start_writeback(file);
     Ok(())
 }
 
@@ -93,7 +87,8 @@ pub fn start_writeback(file: &File) {
     #[cfg(target_os = "linux")]
     {
         use std::os::fd::AsRawFd;
-        // SAFETY: as in sync_file.
+        // SAFETY: a valid open descriptor; the call reads no memory of ours. A failure only
+        // means the writeback starts later: sync_tree still makes the file durable.
         unsafe { libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
     }
 }

@@ -247,9 +247,8 @@ fn for_each_chunk_message(
     let records: &[u8] = match header.compression.as_str() {
         "" => &data,
         "zstd" if header.uncompressed_size <= ONE_SHOT_LIMIT_BYTES => {
-            let size = usize::try_from(header.uncompressed_size)
-                .map_err(|_| McapError::ChunkTooLarge(header.uncompressed_size))?;
-            owned = zstd::bulk::decompress(&data, size)
+            // At most 1 GiB (the guard above): fits any usize.
+            owned = zstd::bulk::decompress(&data, header.uncompressed_size as usize)
                 .map_err(|e| McapError::DecompressionError(e.to_string()))?;
             &owned
         }
