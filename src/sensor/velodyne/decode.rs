@@ -63,7 +63,7 @@ pub(crate) struct Decoder {
     max_range_m: f32,
     filter: ReturnFilter,
     /// cos, sin of every 0.01° step (fixed size: indexing needs no bounds check).
-    trig: Box<[(f32, f32); 36000]>,
+    trig: &'static [(f32, f32); 36000],
     /// Some laser has a two-point distance correction.
     two_point: bool,
 }
@@ -82,6 +82,21 @@ pub fn anchor_stamp_ns(recorder_stamp_ns: i64, toh_us: u32) -> i64 {
         t += hour;
     }
     t.clamp(i64::MIN as i128, i64::MAX as i128) as i64
+}
+
+/// cos, sin of every 0.01° azimuth step, computed once per process: `labeler run` makes a
+/// decoder for every stretch of due rotations (hundreds per drive), and the 36 000 sincos of a
+/// table cost more than decoding the rotation.
+fn trig_table() -> &'static [(f32, f32); 36000] {
+    static TABLE: std::sync::OnceLock<Box<[(f32, f32); 36000]>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut trig = Box::new([(1f32, 0f32); 36000]);
+        for (i, t) in trig.iter_mut().enumerate() {
+            let a = (i as f64 / 100.0).to_radians();
+            *t = (a.cos() as f32, a.sin() as f32);
+        }
+        trig
+    })
 }
 
 impl Decoder {
@@ -136,11 +151,6 @@ impl Decoder {
                 *o = (us * 1000.0).round() as i64;
             }
         }
-        let mut trig = Box::new([(1f32, 0f32); 36000]);
-        for (i, t) in trig.iter_mut().enumerate() {
-            let a = (i as f64 / 100.0).to_radians();
-            *t = (a.cos() as f32, a.sin() as f32);
-        }
         Decoder {
             model,
             channels,
@@ -152,7 +162,7 @@ impl Decoder {
             min_range_m: min_range_m as f32,
             max_range_m: max_range_m as f32,
             filter,
-            trig,
+            trig: trig_table(),
             two_point: calibration.lasers.iter().any(|l| l.two_point_m.is_some()),
         }
     }
