@@ -73,14 +73,28 @@ impl Default for PreviewOptions {
 pub fn viridis(p: f32) -> [u8; 3] {
     let p = if p.is_nan() { 0.0 } else { p.clamp(0.0, 1.0) };
     let x = p * 4.0;
-    let i = (x.floor() as usize).min(3);
+    // x ≥ 0: truncation is floor, without floor's libm call.
+    let i = (x as usize).min(3);
     let t = x - i as f32;
     let (a, b) = (VIRIDIS[i], VIRIDIS[i + 1]);
-    [0, 1, 2].map(|k| (a[k] as f32 + (b[k] as f32 - a[k] as f32) * t).round() as u8)
+    let lerp = |k: usize| round_u8(a[k] as f32 + (b[k] as f32 - a[k] as f32) * t);
+    [lerp(0), lerp(1), lerp(2)]
+}
+
+/// `x.round() as u8` for `x` in [0, 255], without the libm call `round` compiles to on
+/// baseline x86-64 (a tenth of the preview's time): `x − trunc(x)` is exact below 2²³.
+#[inline]
+fn round_u8(x: f32) -> u8 {
+    let i = x as u8;
+    if x - i as f32 >= 0.5 {
+        i + 1
+    } else {
+        i
+    }
 }
 
 fn grey(v: f32) -> [u8; 3] {
-    let g = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    let g = round_u8(v.clamp(0.0, 1.0) * 255.0);
     [g, g, g]
 }
 
@@ -191,4 +205,27 @@ pub fn write_preview(
     .map_err(|e| io(std::io::Error::other(e.to_string())))?;
     write_atomic(path, |w| w.write_all(&png)).map_err(io)?;
     Ok((img.width(), img.height()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_u8;
+
+    #[test]
+    fn round_u8_is_round_half_away_from_zero() {
+        // Every step of 1/1024 and the f32 neighbours of every half-integer, where a
+        // truncate-and-compare rounding could go wrong.
+        let mut xs: Vec<f32> = (0..=255 * 1024).map(|k| k as f32 / 1024.0).collect();
+        for k in 0..255 {
+            let h = k as f32 + 0.5;
+            xs.extend([
+                h,
+                f32::from_bits(h.to_bits() - 1),
+                f32::from_bits(h.to_bits() + 1),
+            ]);
+        }
+        for x in xs {
+            assert_eq!(round_u8(x), x.round() as u8, "x = {x:e}");
+        }
+    }
 }
