@@ -239,7 +239,10 @@ impl EdgeSet {
         let len2 = ab[0] * ab[0] + ab[1] * ab[1];
         let t = ((ap[0] * ab[0] + ap[1] * ab[1]) / len2).clamp(0.0, 1.0);
         let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
-        let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+        // sqrt rather than hypot (a libm call, a tenth of the query): map coordinates are
+        // far from overflow.
+        let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+        let d = (dx * dx + dy * dy).sqrt();
         let inside = if t <= 0.0 {
             self.inside_at_vertex(self.prev[i] as usize, i, p)
         } else if t >= 1.0 {
