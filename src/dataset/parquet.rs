@@ -414,14 +414,15 @@ impl BatchMaker {
         let nc = self.channels.len();
         let cells = self.rows * self.cols;
         let item = Arc::new(Field::new("item", DataType::Float32, false));
-        // De-interleave H×W×C into one plane per channel, in one pass over the image.
-        let mut planes: Vec<Vec<f32>> = vec![vec![0f32; cells]; nc];
-        for (k, cell) in scan.image.chunks_exact(nc).enumerate().take(cells) {
-            for (plane, &v) in planes.iter_mut().zip(cell) {
-                plane[k] = v;
-            }
-        }
-        for plane in planes {
+        // De-interleave H×W×C into one plane per channel: a gather per channel writes each
+        // plane once, without zeroing it first.
+        for c in 0..nc {
+            let plane: Vec<f32> = scan
+                .image
+                .chunks_exact(nc)
+                .take(cells)
+                .map(|px| px[c])
+                .collect();
             let values = Arc::new(Float32Array::from(plane));
             let list = FixedSizeListArray::try_new(item.clone(), cells as i32, values, None)
                 .map_err(|e| shape(e.to_string()))?;

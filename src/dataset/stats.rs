@@ -19,6 +19,9 @@ pub struct ChannelStat {
     pub std: f64,
 }
 
+/// Channel counts up to which [`ChannelSums::of_image`] sums in stack arrays.
+const LOCAL_CHANNELS: usize = 16;
+
 impl ChannelSums {
     /// Sums over the pixels of `image` (pixels × `channels`, row-major) whose `valid_channel`
     /// is non-zero.
@@ -29,6 +32,25 @@ impl ChannelSums {
             sum_sq: vec![0.0; channels],
         };
         if channels == 0 || valid_channel >= channels {
+            return s;
+        }
+        if channels <= LOCAL_CHANNELS {
+            // Accumulators on the stack, which the compiler keeps out of memory; same order
+            // of additions as below, so the same sums to the bit.
+            let (mut sum, mut sum_sq) = ([0f64; LOCAL_CHANNELS], [0f64; LOCAL_CHANNELS]);
+            for px in image.chunks_exact(channels) {
+                if px[valid_channel] == 0.0 {
+                    continue;
+                }
+                s.count += 1;
+                for ((a, q), &v) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(px) {
+                    let v = v as f64;
+                    *a += v;
+                    *q += v * v;
+                }
+            }
+            s.sum.copy_from_slice(&sum[..channels]);
+            s.sum_sq.copy_from_slice(&sum_sq[..channels]);
             return s;
         }
         for px in image.chunks_exact(channels) {
@@ -104,5 +126,30 @@ mod tests {
         both.add(&s);
         assert_eq!(both.count, 6);
         assert!((both.stats(&["a".into(), "v".into()])[0].mean - mean).abs() < 1e-12);
+    }
+
+    #[test]
+    fn stack_and_heap_accumulators_give_the_naive_sums_to_the_bit() {
+        for channels in [3usize, 12, 16, 17, 24] {
+            let px = 5000;
+            let img: Vec<f32> = (0..px * channels)
+                .map(|i| ((i as f32) * 0.37).sin() * 100.0 + if i % 7 == 0 { 0.0 } else { 1.0 })
+                .collect();
+            let valid = channels - 1;
+            let s = ChannelSums::of_image(&img, channels, valid);
+            let (mut sum, mut sum_sq, mut count) = (vec![0f64; channels], vec![0f64; channels], 0);
+            for p in img.chunks_exact(channels).filter(|p| p[valid] != 0.0) {
+                count += 1;
+                for k in 0..channels {
+                    sum[k] += p[k] as f64;
+                    sum_sq[k] += p[k] as f64 * p[k] as f64;
+                }
+            }
+            assert_eq!(
+                (s.count, &s.sum, &s.sum_sq),
+                (count, &sum, &sum_sq),
+                "{channels} channels"
+            );
+        }
     }
 }
