@@ -24,6 +24,10 @@ use crate::pipeline::{self, LabelSetup, LabelledRotation, ScanMotion};
 use crate::recording;
 use crate::sensor::velodyne::Scan;
 
+/// How often the staging folder's filesystem is flushed while a run writes it (see
+/// [`dataset::PeriodicFlush`]).
+const FLUSH_PERIOD: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Example: `labeler run --every 10m` (recordings/ × maps/ → out/dataset/).
 ///
 /// For each recording (ROS 2 bag: .mcap, .db3 or a bag folder) the map whose extent holds its
@@ -344,6 +348,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     store.begin().context("cannot create the staging folder")?;
     // One sync of the staging folder at commit instead of one per file.
     dataset::defer_sync(true);
+    let flush = dataset::PeriodicFlush::start(&store.staging_dir, FLUSH_PERIOD);
     store.prune(&ids);
     let mut states: Vec<RecordingState> = Vec::new();
     let mut relabelled = Vec::new();
@@ -422,6 +427,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         t_finalize.done()
     );
     let t_commit = Phase::start();
+    drop(flush);
     store.commit().context("cannot swap the new dataset in")?;
     log::info!(
         "staging folder synced and swapped in in {}",

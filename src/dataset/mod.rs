@@ -54,6 +54,8 @@ use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
 
 /// When set, [`write_atomic`] renames without its per-file fsync: `labeler run` writes
 /// thousands of files into a staging folder that is synced once ([`sync_tree`]) before it is
@@ -103,6 +105,56 @@ pub fn sync_tree(dir: &Path) -> io::Result<()> {
         return Err(io::Error::last_os_error());
     }
     d.sync_all()
+}
+
+/// Flushes the filesystem holding a folder (`syncfs`) every `period` from a background thread,
+/// until dropped. A disk with a write-back cache (a VM's host, a drive's own cache) then
+/// empties it while the run computes, so the final [`sync_tree`] waits for the last period's
+/// writes only, instead of a backlog of up to a second at the end of a 10-minute drive here.
+/// Its failures are left to the final [`sync_tree`], which reports them.
+pub struct PeriodicFlush {
+    stop: Arc<(Mutex<bool>, Condvar)>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl PeriodicFlush {
+    pub fn start(dir: &Path, period: Duration) -> PeriodicFlush {
+        let stop = Arc::new((Mutex::new(false), Condvar::new()));
+        let thread = File::open(dir).ok().and_then(|d| {
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name("flush".into())
+                .spawn(move || loop {
+                    let (lock, cv) = &*stop;
+                    let Ok(guard) = lock.lock() else { return };
+                    let Ok((guard, _)) = cv.wait_timeout_while(guard, period, |s| !*s) else {
+                        return;
+                    };
+                    if *guard {
+                        return;
+                    }
+                    drop(guard);
+                    use std::os::fd::AsRawFd;
+                    // SAFETY: a valid open descriptor; the call reads no memory of ours.
+                    unsafe { libc::syncfs(d.as_raw_fd()) };
+                })
+                .ok()
+        });
+        PeriodicFlush { stop, thread }
+    }
+}
+
+impl Drop for PeriodicFlush {
+    fn drop(&mut self) {
+        let (lock, cv) = &*self.stop;
+        if let Ok(mut s) = lock.lock() {
+            *s = true;
+        }
+        cv.notify_all();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// Write `path` atomically: `f` fills a buffered writer on a temporary file in the same folder,
