@@ -14,14 +14,20 @@ use ::parquet::arrow::arrow_writer::{
 };
 use ::parquet::arrow::{add_encoded_arrow_schema_to_metadata, ArrowSchemaConverter};
 use ::parquet::basic::{Compression, Encoding, Type as PhysicalType, ZstdLevel};
+use ::parquet::column::writer::{ColumnCloseResult, ColumnWriterImpl};
+use ::parquet::data_type::FloatType;
 use ::parquet::file::metadata::KeyValue;
+use ::parquet::file::properties::WriterPropertiesPtr;
 use ::parquet::file::properties::{EnabledStatistics, WriterProperties};
-use ::parquet::file::writer::SerializedFileWriter;
+use ::parquet::file::writer::{SerializedFileWriter, SerializedPageWriter, TrackedWrite};
+use ::parquet::schema::types::ColumnDescPtr;
 use arrow::array::{
-    ArrayRef, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray, UInt64Array,
+    Array, ArrayRef, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray,
+    UInt64Array,
 };
 use arrow::datatypes::{DataType, Field, Schema};
 use arrow::record_batch::RecordBatch;
+use bytes::Bytes;
 use rayon::prelude::*;
 
 use super::labelled::LabelledScan;
@@ -112,6 +118,22 @@ pub struct DatasetWriter {
     cols: usize,
     channels: Vec<String>,
     scans: u64,
+    /// Definition and repetition levels of one image plane (all present; a new list at the
+    /// first value), shared by every image column: see [`encode_plane_column`].
+    plane_levels: Arc<PlaneLevels>,
+}
+
+/// Levels of one `rows·cols` image list: every value present (`def`), the first value starts
+/// the row's list and the others continue it (`rep`).
+struct PlaneLevels {
+    def: Vec<i16>,
+    rep: Vec<i16>,
+}
+
+/// One column chunk of a row group, encoded in parallel and appended in schema order.
+enum EncodedColumn {
+    Arrow(ArrowColumnChunk),
+    Plane(Bytes, ColumnCloseResult),
 }
 
 fn schema_for(cells: usize, channels: &[String]) -> Schema {
@@ -221,6 +243,10 @@ impl DatasetWriter {
         )
         .map_err(pe)?;
         let factory = ArrowRowGroupWriterFactory::try_new(&w, schema.clone()).map_err(pe)?;
+        let plane_levels = Arc::new(PlaneLevels {
+            def: vec![1; cells],
+            rep: (0..cells).map(|k| i16::from(k > 0)).collect(),
+        });
         Ok(DatasetWriter {
             path: path.to_path_buf(),
             tmp,
@@ -234,6 +260,7 @@ impl DatasetWriter {
             cols,
             channels: channels.to_vec(),
             scans: 0,
+            plane_levels,
         })
     }
 
@@ -280,35 +307,47 @@ impl DatasetWriter {
             path: self.path.display().to_string(),
             message: e.to_string(),
         };
+        let Some(w) = self.w.as_mut() else {
+            return Ok(());
+        };
         let writers = self
             .factory
             .create_column_writers(self.row_groups)
             .map_err(pe)?;
-        let (schema, pending) = (&self.schema, &self.pending);
+        let (schema, pending, levels) = (&self.schema, &self.pending, &*self.plane_levels);
+        let (descr, props) = (w.schema_descr(), w.properties());
         // Every field is one leaf (a primitive, or a FixedSizeList of f32), so writer j is
-        // field j's.
-        let chunks: Vec<ArrowColumnChunk> = writers
+        // field j's. Metadata columns go through Arrow; image planes through the plain column
+        // writer (same pages), which skips Arrow's per-value level computation and gather.
+        let chunks: Vec<EncodedColumn> = writers
             .into_par_iter()
             .enumerate()
-            .map(
-                |(j, mut w)| -> Result<ArrowColumnChunk, ::parquet::errors::ParquetError> {
-                    let field = schema.field(j);
-                    for b in pending {
-                        for leaf in compute_leaves(field, b.column(j))? {
-                            w.write(&leaf)?;
-                        }
+            .map(|(j, mut w)| -> Result<EncodedColumn, ParquetWriteError> {
+                let field = schema.field(j);
+                if matches!(field.data_type(), DataType::FixedSizeList(..)) {
+                    drop(w);
+                    return encode_plane_column(pending, j, descr.column(j), props, levels)
+                        .map_err(|message| ParquetWriteError::Parquet {
+                            path: self.path.display().to_string(),
+                            message: format!("column {}: {message}", field.name()),
+                        });
+                }
+                for b in pending {
+                    for leaf in compute_leaves(field, b.column(j)).map_err(pe)? {
+                        w.write(&leaf).map_err(pe)?;
                     }
-                    w.close()
-                },
-            )
-            .collect::<Result<_, _>>()
-            .map_err(pe)?;
-        let Some(w) = self.w.as_mut() else {
-            return Ok(());
-        };
+                }
+                w.close().map(EncodedColumn::Arrow).map_err(pe)
+            })
+            .collect::<Result<_, _>>()?;
         let mut rg = w.next_row_group().map_err(pe)?;
         for c in chunks {
-            c.append_to_row_group(&mut rg).map_err(pe)?;
+            match c {
+                EncodedColumn::Arrow(c) => c.append_to_row_group(&mut rg).map_err(pe)?,
+                EncodedColumn::Plane(bytes, close) => {
+                    rg.append_column(&bytes, close).map_err(pe)?
+                }
+            }
         }
         rg.close().map_err(pe)?;
         super::start_writeback(w.inner().get_ref());
@@ -353,6 +392,53 @@ impl DatasetWriter {
         super::sync_file(&file).map_err(io)?;
         std::fs::rename(&self.tmp, &self.path).map_err(io)
     }
+}
+
+/// Encode image column `j` of `pending` (one FixedSizeList<f32> per row) as a column chunk in
+/// memory, with the plain column writer and precomputed levels.
+fn encode_plane_column(
+    pending: &[RecordBatch],
+    j: usize,
+    descr: ColumnDescPtr,
+    props: &WriterPropertiesPtr,
+    levels: &PlaneLevels,
+) -> Result<EncodedColumn, String> {
+    if descr.max_rep_level() != 1 || descr.max_def_level() != 1 {
+        return Err(format!(
+            "image leaf has levels rep {} def {}, expected 1 and 1",
+            descr.max_rep_level(),
+            descr.max_def_level()
+        ));
+    }
+    let mut sink = TrackedWrite::new(Vec::new());
+    let close = {
+        let pages = Box::new(SerializedPageWriter::new(&mut sink));
+        let mut cw = ColumnWriterImpl::<FloatType>::new(descr, props.clone(), pages);
+        for b in pending {
+            let list = b
+                .column(j)
+                .as_any()
+                .downcast_ref::<FixedSizeListArray>()
+                .ok_or("not a FixedSizeList column")?;
+            let values = list
+                .values()
+                .as_any()
+                .downcast_ref::<Float32Array>()
+                .ok_or("not a list of f32")?;
+            // Arrow 60 slices a FixedSizeList's child with the list: values start at row 0.
+            let v = values
+                .values()
+                .get(..list.len() * levels.def.len())
+                .ok_or("list values shorter than its rows")?;
+            for row in v.chunks_exact(levels.def.len()) {
+                cw.write_batch(row, Some(&levels.def), Some(&levels.rep))
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+        cw.close().map_err(|e| e.to_string())?
+    };
+    let bytes = sink.into_inner().map_err(|e| e.to_string())?;
+    Ok(EncodedColumn::Plane(Bytes::from(bytes), close))
 }
 
 /// Builds rows for one [`DatasetWriter`] (see [`DatasetWriter::batch_maker`]).
