@@ -70,8 +70,16 @@ impl Default for PreviewOptions {
 }
 
 /// Viridis colour of `p` in [0, 1] (clamped; NaN → 0).
+#[inline]
 pub fn viridis(p: f32) -> [u8; 3] {
-    let p = if p.is_nan() { 0.0 } else { p.clamp(0.0, 1.0) };
+    // Most cells are off the ground (0) or well inside a road (1): the table's ends, exactly
+    // what the interpolation below gives there.
+    if p.is_nan() || p <= 0.0 {
+        return VIRIDIS[0];
+    }
+    if p >= 1.0 {
+        return VIRIDIS[4];
+    }
     let x = p * 4.0;
     // x ≥ 0: truncation is floor, without floor's libm call.
     let i = (x as usize).min(3);
