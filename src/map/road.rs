@@ -39,16 +39,29 @@ struct EdgeSet {
 /// half-diagonal and `d(c)` the distance from `c` to the edges, the nearest segment `s*` of any
 /// point `p` in the cell has `dist(c, s*) ≤ dist(p, s*) + h ≤ d(c) + 2h`, so the list of
 /// segments within `d(c) + 2h` of `c` is exact. Points outside the grid use the R-tree.
+///
+/// A cell's list is sorted by `dist(c, s)`: since `dist(p, s) ≥ dist(c, s) − h`, a query
+/// stops at the first segment with `dist(c, s) − h` beyond the best distance found, usually
+/// after two or three of the list's dozen segments.
 #[derive(Debug, Clone, Default)]
 struct Buckets {
     origin_m: [f64; 2],
     inv_cell_m: f64,
     nx: usize,
     ny: usize,
-    /// Candidates of cell `k` are `ids[offsets[k]..offsets[k + 1]]`; cells row-major (y, x).
+    /// Candidates of cell `k` are `ids[offsets[k]..offsets[k + 1]]`; cells row-major (y, x),
+    /// each cell's sorted by (distance from the cell centre, id).
     offsets: Vec<u32>,
     ids: Vec<u32>,
+    /// Distance from the cell centre to each candidate, metres, parallel to `ids`.
+    centre_dist_m: Vec<f64>,
+    /// Half-diagonal of a cell plus a rounding slack, metres.
+    reach_m: f64,
 }
+
+/// Slack for rounding in the early-exit bound, metres (distances here are computed to about
+/// 1e-12 m).
+const EXIT_SLACK_M: f64 = 1e-6;
 
 /// Cells per segment: cells about a lane width or less, so that a query near an edge (most
 /// labelled ground points) scans a handful of candidates; build time stays a fraction of map
@@ -84,7 +97,7 @@ impl Buckets {
         let nx = ((span[0] / cell_m).ceil() as usize + 2 * margin_cells as usize).max(1);
         let ny = ((span[1] / cell_m).ceil() as usize + 2 * margin_cells as usize).max(1);
         let half_diag_m = cell_m * std::f64::consts::FRAC_1_SQRT_2;
-        let lists: Vec<Vec<u32>> = (0..nx * ny)
+        let lists: Vec<Vec<(f64, u32)>> = (0..nx * ny)
             .into_par_iter()
             .with_min_len(256)
             .map(|k| {
@@ -96,19 +109,27 @@ impl Buckets {
                 let d_m = seg_dist2(start[i], end[i], c).sqrt();
                 // Relative and absolute slack for rounding in the distance computations.
                 let r_m = (d_m + 2.0 * half_diag_m) * (1.0 + 1e-9) + 1e-9;
-                let mut ids: Vec<u32> = tree
+                let mut ids: Vec<(f64, u32)> = tree
                     .locate_within_distance(c, r_m * r_m)
-                    .map(|s| s.data)
+                    .map(|s| {
+                        let i = s.data as usize;
+                        (seg_dist2(start[i], end[i], c).sqrt(), s.data)
+                    })
                     .collect();
-                ids.sort_unstable();
+                ids.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 ids
             })
             .collect();
+        let total = lists.iter().map(Vec::len).sum();
         let mut offsets = Vec::with_capacity(lists.len() + 1);
-        let mut ids = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+        let mut ids = Vec::with_capacity(total);
+        let mut centre_dist_m = Vec::with_capacity(total);
         offsets.push(0u32);
         for l in &lists {
-            ids.extend_from_slice(l);
+            for &(d, i) in l {
+                centre_dist_m.push(d);
+                ids.push(i);
+            }
             offsets.push(ids.len() as u32);
         }
         Buckets {
@@ -118,12 +139,15 @@ impl Buckets {
             ny,
             offsets,
             ids,
+            centre_dist_m,
+            reach_m: half_diag_m + EXIT_SLACK_M,
         }
     }
 
-    /// Candidate segments of the cell holding `p`; None outside the grid (or non-finite `p`).
+    /// Candidate segments of the cell holding `p` and their distances from the cell centre;
+    /// None outside the grid (or non-finite `p`).
     #[inline]
-    fn candidates(&self, p: [f64; 2]) -> Option<&[u32]> {
+    fn candidates(&self, p: [f64; 2]) -> Option<(&[u32], &[f64])> {
         let u = (p[0] - self.origin_m[0]) * self.inv_cell_m;
         let v = (p[1] - self.origin_m[1]) * self.inv_cell_m;
         // Negated comparisons so NaN falls outside.
@@ -132,7 +156,8 @@ impl Buckets {
         }
         let k = (v as usize) * self.nx + u as usize;
         let (a, b) = (*self.offsets.get(k)?, *self.offsets.get(k + 1)?);
-        self.ids.get(a as usize..b as usize)
+        let range = a as usize..b as usize;
+        Some((self.ids.get(range.clone())?, self.centre_dist_m.get(range)?))
     }
 }
 
@@ -195,20 +220,26 @@ impl EdgeSet {
         s
     }
 
-    /// Index of the segment nearest to `p`: bucket candidates, else the R-tree.
+    /// Index of the segment nearest to `p` (the lowest index among equally near ones): bucket
+    /// candidates, else the R-tree.
     #[inline]
     fn nearest(&self, p: [f64; 2]) -> Option<usize> {
         match self.buckets.candidates(p) {
-            Some(ids) => {
-                let mut best = (f64::INFINITY, None);
-                for &i in ids {
-                    let i = i as usize;
-                    let d2 = seg_dist2(self.start[i], self.end[i], p);
-                    if d2 < best.0 {
-                        best = (d2, Some(i));
+            Some((ids, centre_dist_m)) => {
+                let reach_m = self.buckets.reach_m;
+                let (mut best_d2, mut best_d, mut best) = (f64::INFINITY, f64::INFINITY, None);
+                for (&i, &dc) in ids.iter().zip(centre_dist_m) {
+                    // dist(p, s) ≥ dc − h > best: neither this segment nor a later one (sorted
+                    // by dc) can be nearer, or as near.
+                    if dc - reach_m > best_d {
+                        break;
+                    }
+                    let d2 = seg_dist2(self.start[i as usize], self.end[i as usize], p);
+                    if d2 < best_d2 || (d2 == best_d2 && best.is_some_and(|b| i < b)) {
+                        (best_d2, best_d, best) = (d2, d2.sqrt(), Some(i));
                     }
                 }
-                best.1
+                best.map(|i| i as usize)
             }
             None => self.nearest_tree(p),
         }
@@ -624,6 +655,23 @@ mod tests {
             }
         }
         assert!(inside_grid > 10_000, "{inside_grid}");
+        // Brute force over every segment, same tie rule (lowest index among the nearest):
+        // the bucket's early exit may skip only segments that cannot be nearest.
+        for k in 0..20_000 {
+            let mut p = [rng.random_range(-70.0..70.0), rng.random_range(-70.0..70.0)];
+            if k % 4 == 0 {
+                // On a segment's end, where segments tie.
+                let s = rng.random_range(0..edges.start.len());
+                p = edges.start[s];
+            }
+            let brute = (0..edges.start.len())
+                .map(|i| (seg_dist2(edges.start[i], edges.end[i], p), i))
+                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+                .map(|(_, i)| i);
+            if b.candidates(p).is_some() {
+                assert_eq!(edges.nearest(p), brute, "{p:?}");
+            }
+        }
     }
 
     #[test]
