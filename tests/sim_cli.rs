@@ -37,7 +37,7 @@ fn short_drive_writes_map_bag_dbc_and_truth() {
     let cfg = dir.path().join("sim.toml");
     std::fs::write(&cfg, "[sim]\ncell_m = 0.4\n").unwrap();
     let (out, maps) = (dir.path().join("rec"), dir.path().join("maps"));
-    labeler()
+    let run = labeler()
         .arg("--config")
         .arg(&cfg)
         .args([
@@ -56,6 +56,10 @@ fn short_drive_writes_map_bag_dbc_and_truth() {
         .arg(&maps)
         .assert()
         .success();
+    let v: serde_json::Value =
+        serde_json::from_slice(&run.get_output().stdout).expect("--json prints one object");
+    let points = out.join("busway_s3.truth_points.parquet");
+    assert_eq!(v["truth_points"].as_str(), points.to_str());
     for f in [
         "busway_s3.mcap",
         "busway_s3.dbc",
@@ -72,4 +76,20 @@ fn short_drive_writes_map_bag_dbc_and_truth() {
         .file_name()
         .to_string_lossy()
         .starts_with('.')));
+    // --no-truth writes no per-point truth, removes a stale one and names none.
+    let again = labeler()
+        .arg("--config")
+        .arg(&cfg)
+        .args(["simulate", "--town", "busway", "--duration", "0.15s"])
+        .args(["--seed", "3", "--json", "--no-truth"])
+        .arg("--out")
+        .arg(&out)
+        .arg("--maps")
+        .arg(&maps)
+        .assert()
+        .success();
+    let v: serde_json::Value = serde_json::from_slice(&again.get_output().stdout).unwrap();
+    assert!(v["truth_points"].is_null(), "{v}");
+    assert!(!points.exists());
+    assert!(out.join("busway_s3.truth_scans.parquet").exists());
 }

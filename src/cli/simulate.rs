@@ -77,7 +77,8 @@ pub struct SimFiles {
     pub map: PathBuf,
     pub bag: PathBuf,
     pub dbc: PathBuf,
-    pub truth_points: PathBuf,
+    /// None with `--no-truth`.
+    pub truth_points: Option<PathBuf>,
     pub truth_scans: PathBuf,
     pub summary: sim::DriveSummary,
 }
@@ -112,11 +113,10 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         println!("map         {}", map_path.display());
         println!("bag         {}", bag_path.display());
         println!("dbc         {}", dbc_path.display());
-        println!(
-            "truth       {} , {}",
-            points_path.display(),
-            scans_path.display()
-        );
+        match &points_path {
+            Some(p) => println!("truth       {} , {}", p.display(), scans_path.display()),
+            None => println!("truth       {} (per scan only)", scans_path.display()),
+        }
         println!(
             "scans       {} ({} packets, {} points, {:.2} s)",
             s.scans, s.packets, s.points, s.duration_s
@@ -241,7 +241,7 @@ pub fn simulate_files(args: &SimulateArgs, ctx: &Ctx) -> anyhow::Result<SimFiles
         map: map_path,
         bag: bag_path,
         dbc: dbc_path,
-        truth_points: points_path,
+        truth_points: (!args.no_truth).then_some(points_path),
         truth_scans: scans_path,
         summary: s,
     })
