@@ -1,6 +1,6 @@
 //! PCD (Point Cloud Library format v0.7): a binary writer for decoded scans and a reader for
-//! `ascii` and `binary` files with any fields, used for reference clouds and `labeler ground`.
-//! `binary_compressed` is rejected with a clear error.
+//! `ascii`, `binary` and `binary_compressed` (LZF, fields stored one after another) files with
+//! any fields, used for reference clouds and `labeler ground`.
 
 use std::io::{self, Write};
 use std::path::Path;
@@ -66,7 +66,9 @@ pub enum PcdError {
         field: String,
         text: String,
     },
-    #[error("PCD DATA {0} is not supported (use ascii or binary; pcl_convert_pcd_ascii_binary converts)")]
+    #[error("PCD binary_compressed data: {0}")]
+    Compressed(String),
+    #[error("PCD DATA {0} is not supported (use ascii, binary or binary_compressed; pcl_convert_pcd_ascii_binary converts)")]
     UnsupportedData(String),
 }
 
@@ -244,12 +246,15 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
         });
     }
     let columns: usize = fields.iter().map(|f| f.count).sum();
-    let mut values = Vec::with_capacity(n * columns);
+    let stride: usize = fields.iter().map(|f| f.size * f.count).sum();
+    let expected = n.checked_mul(stride).ok_or_else(|| PcdError::Header {
+        line: line_no,
+        message: format!("{n} points of {stride} bytes do not fit in memory"),
+    })?;
     let data = &bytes[pos..];
+    let mut values = Vec::new();
     match data_kind.as_str() {
         "binary" => {
-            let stride: usize = fields.iter().map(|f| f.size * f.count).sum();
-            let expected = n * stride;
             if data.len() < expected {
                 return Err(PcdError::ShortData {
                     found: data.len(),
@@ -258,6 +263,7 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
                     stride,
                 });
             }
+            values.reserve_exact(n * columns);
             for chunk in data[..expected].chunks_exact(stride) {
                 let mut off = 0;
                 for f in &fields {
@@ -268,7 +274,28 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
                 }
             }
         }
+        "binary_compressed" => {
+            let raw = lzf_block(data, n, stride)?;
+            values.reserve_exact(n * columns);
+            // Field-major: each field's values for every point, then the next field's.
+            let mut starts = Vec::with_capacity(fields.len());
+            let mut at = 0;
+            for f in &fields {
+                starts.push(at);
+                at += n * f.size * f.count;
+            }
+            for point in 0..n {
+                for (f, start) in fields.iter().zip(&starts) {
+                    let first = start + point * f.size * f.count;
+                    for c in 0..f.count {
+                        let b = first + c * f.size;
+                        values.push(decode_le(&raw[b..b + f.size], f.kind));
+                    }
+                }
+            }
+        }
         "ascii" => {
+            values.reserve(n.saturating_mul(columns).min(data.len()));
             let text = String::from_utf8_lossy(data);
             let mut tokens = text.split_whitespace();
             for point in 0..n {
@@ -293,6 +320,51 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
         height,
         values,
     })
+}
+
+/// The data of a `binary_compressed` PCD: u32 compressed size, u32 uncompressed size (both
+/// little-endian), then one raw LZF block that must expand to `n × stride` bytes.
+fn lzf_block(data: &[u8], n: usize, stride: usize) -> Result<Vec<u8>, PcdError> {
+    let bad = |m: String| PcdError::Compressed(m);
+    let expected = n * stride;
+    let (Some(c), Some(u)) = (data.get(0..4), data.get(4..8)) else {
+        return Err(bad(format!(
+            "{} bytes, shorter than its 8-byte size header",
+            data.len()
+        )));
+    };
+    let compressed = u32::from_le_bytes([c[0], c[1], c[2], c[3]]) as usize;
+    let uncompressed = u32::from_le_bytes([u[0], u[1], u[2], u[3]]) as usize;
+    if uncompressed != expected {
+        return Err(bad(format!(
+            "uncompressed size {uncompressed} bytes, the header promises {expected} \
+             ({n} points of {stride} bytes)"
+        )));
+    }
+    let Some(block) = data.get(8..8 + compressed) else {
+        return Err(bad(format!(
+            "compressed size {compressed} bytes, but {} follow the size header",
+            data.len() - 8
+        )));
+    };
+    if expected == 0 {
+        return Ok(Vec::new());
+    }
+    // An LZF token of 3 bytes expands to at most 264: a larger claim is corrupt, and is
+    // refused before its buffer is allocated.
+    if expected / 88 > compressed {
+        return Err(bad(format!(
+            "{compressed} compressed bytes cannot expand to {expected}"
+        )));
+    }
+    let mut raw = vec![0u8; expected];
+    match lzf_rust::decompress(block, &mut raw) {
+        Ok(m) if m == expected => Ok(raw),
+        Ok(m) => Err(bad(format!(
+            "the LZF block expands to {m} bytes, not {expected}"
+        ))),
+        Err(e) => Err(bad(format!("corrupt LZF block: {e}"))),
+    }
 }
 
 fn decode_le(b: &[u8], kind: char) -> f64 {
@@ -357,8 +429,94 @@ mod tests {
         let bad = b"FIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nDATA ascii\nabc\n";
         assert!(read_pcd(bad).unwrap_err().to_string().contains("abc"));
 
-        let comp = b"FIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nDATA binary_compressed\n";
-        assert!(matches!(read_pcd(comp), Err(PcdError::UnsupportedData(_))));
+        let other = b"FIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nDATA zstd\n";
+        assert!(matches!(read_pcd(other), Err(PcdError::UnsupportedData(_))));
+    }
+
+    /// An LZF block of literal runs only (control byte n − 1, then n ≤ 32 bytes): valid LZF
+    /// that needs no compressor.
+    fn lzf_literals(raw: &[u8]) -> Vec<u8> {
+        let mut out = Vec::new();
+        for run in raw.chunks(32) {
+            out.push(run.len() as u8 - 1);
+            out.extend_from_slice(run);
+        }
+        out
+    }
+
+    fn compressed_pcd(header: &str, data: &[u8]) -> Vec<u8> {
+        let mut bytes = header.as_bytes().to_vec();
+        bytes.extend_from_slice(data);
+        bytes
+    }
+
+    fn sized(block: &[u8], uncompressed: usize) -> Vec<u8> {
+        let mut d = (block.len() as u32).to_le_bytes().to_vec();
+        d.extend((uncompressed as u32).to_le_bytes());
+        d.extend_from_slice(block);
+        d
+    }
+
+    #[test]
+    fn binary_compressed_fields_are_stored_one_after_another() {
+        // Two points; fields a (U1), n (F4 × 3), b (I2), laid out as PCL writes them: every
+        // point's a, then every point's three n, then every point's b.
+        let header = "VERSION 0.7\nFIELDS a n b\nSIZE 1 4 2\nTYPE U F I\nCOUNT 1 3 1\n\
+                      WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary_compressed\n";
+        let mut raw = vec![7u8, 9];
+        for v in [1.5f32, -2.0, 3.25, 4.0, 5.5, -6.75] {
+            raw.extend(v.to_le_bytes());
+        }
+        for v in [-300i16, 12] {
+            raw.extend(v.to_le_bytes());
+        }
+        let cloud = read_pcd(&compressed_pcd(header, &sized(&lzf_literals(&raw), 30))).unwrap();
+        assert_eq!(
+            cloud.values,
+            [7.0, 1.5, -2.0, 3.25, -300.0, 9.0, 4.0, 5.5, -6.75, 12.0]
+        );
+        // A back reference (length 3 + 2 = 5, distance 1) repeats the last byte.
+        let header1 = "FIELDS a\nSIZE 1\nTYPE U\nWIDTH 7\nHEIGHT 1\nDATA binary_compressed\n";
+        let block = [1u8, 4, 5, (3 << 5), 0];
+        let cloud = read_pcd(&compressed_pcd(header1, &sized(&block, 7))).unwrap();
+        assert_eq!(cloud.values, [4.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]);
+
+        // Errors name what is wrong, and none panics.
+        let err = |data: &[u8]| {
+            read_pcd(&compressed_pcd(header, data))
+                .unwrap_err()
+                .to_string()
+        };
+        let good = lzf_literals(&raw);
+        assert!(err(&[1, 2, 3]).contains("shorter than its 8-byte size header"));
+        assert!(
+            err(&sized(&good, 31)).contains("uncompressed size 31 bytes"),
+            "{}",
+            err(&sized(&good, 31))
+        );
+        let mut cut = sized(&good, 30);
+        cut.truncate(cut.len() - 1);
+        assert!(err(&cut).contains("but 30 follow"), "{}", err(&cut));
+        // A reference before the start of the output.
+        let far = [0u8, 7, (1 << 5) | 0x1f, 0xff];
+        let e = err(&sized(&far, 30));
+        assert!(
+            e.contains("corrupt LZF block") || e.contains("expands to"),
+            "{e}"
+        );
+        // Too little data to hold what the header promises: refused before allocating.
+        let huge = "FIELDS a\nSIZE 4\nTYPE F\nWIDTH 100000000\nHEIGHT 1\nDATA binary_compressed\n";
+        let e = read_pcd(&compressed_pcd(huge, &sized(&[0, 0], 400_000_000))).unwrap_err();
+        assert!(e.to_string().contains("cannot expand"), "{e}");
+        // POINTS × stride that overflows is a header error.
+        let over = format!(
+            "FIELDS a\nSIZE 8\nTYPE F\nWIDTH {}\nHEIGHT 1\nDATA binary\n",
+            usize::MAX / 2
+        );
+        assert!(read_pcd(over.as_bytes())
+            .unwrap_err()
+            .to_string()
+            .contains("do not fit"));
     }
 
     #[test]
