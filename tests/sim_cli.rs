@@ -1,5 +1,7 @@
 //! Process-level checks of `labeler simulate`: exit codes and the files it writes.
 
+use std::path::Path;
+
 use assert_cmd::Command;
 
 fn labeler() -> Command {
@@ -31,33 +33,31 @@ fn unknown_town_and_bad_values_are_usage_errors() {
         .code(2);
 }
 
+/// `simulate --json` of a short busway drive (seed 3) into `out` and `maps` with `extra`
+/// arguments; its summary.
+fn simulate_busway(cfg: &Path, out: &Path, maps: &Path, extra: &[&str]) -> serde_json::Value {
+    let run = labeler()
+        .arg("--config")
+        .arg(cfg)
+        .args(["simulate", "--town", "busway", "--duration", "0.15s"])
+        .args(["--seed", "3", "--json"])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .arg("--maps")
+        .arg(maps)
+        .assert()
+        .success();
+    serde_json::from_slice(&run.get_output().stdout).expect("--json prints one object")
+}
+
 #[test]
 fn short_drive_writes_map_bag_dbc_and_truth() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("sim.toml");
     std::fs::write(&cfg, "[sim]\ncell_m = 0.4\n").unwrap();
     let (out, maps) = (dir.path().join("rec"), dir.path().join("maps"));
-    let run = labeler()
-        .arg("--config")
-        .arg(&cfg)
-        .args([
-            "simulate",
-            "--town",
-            "busway",
-            "--duration",
-            "0.15s",
-            "--seed",
-            "3",
-            "--json",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .arg("--maps")
-        .arg(&maps)
-        .assert()
-        .success();
-    let v: serde_json::Value =
-        serde_json::from_slice(&run.get_output().stdout).expect("--json prints one object");
+    let v = simulate_busway(&cfg, &out, &maps, &[]);
     let points = out.join("busway_s3.truth_points.parquet");
     assert_eq!(v["truth_points"].as_str(), points.to_str());
     for f in [
@@ -77,18 +77,7 @@ fn short_drive_writes_map_bag_dbc_and_truth() {
         .to_string_lossy()
         .starts_with('.')));
     // --no-truth writes no per-point truth, removes a stale one and names none.
-    let again = labeler()
-        .arg("--config")
-        .arg(&cfg)
-        .args(["simulate", "--town", "busway", "--duration", "0.15s"])
-        .args(["--seed", "3", "--json", "--no-truth"])
-        .arg("--out")
-        .arg(&out)
-        .arg("--maps")
-        .arg(&maps)
-        .assert()
-        .success();
-    let v: serde_json::Value = serde_json::from_slice(&again.get_output().stdout).unwrap();
+    let v = simulate_busway(&cfg, &out, &maps, &["--no-truth"]);
     assert!(v["truth_points"].is_null(), "{v}");
     assert!(!points.exists());
     assert!(out.join("busway_s3.truth_scans.parquet").exists());

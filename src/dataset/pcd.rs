@@ -275,7 +275,7 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
             }
         }
         "binary_compressed" => {
-            let raw = lzf_block(data, n, stride)?;
+            let raw = lzf_block(data, n, stride, expected)?;
             values.reserve_exact(n * columns);
             // Field-major: each field's values for every point, then the next field's.
             let mut starts = Vec::with_capacity(fields.len());
@@ -323,10 +323,9 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
 }
 
 /// The data of a `binary_compressed` PCD: u32 compressed size, u32 uncompressed size (both
-/// little-endian), then one raw LZF block that must expand to `n × stride` bytes.
-fn lzf_block(data: &[u8], n: usize, stride: usize) -> Result<Vec<u8>, PcdError> {
+/// little-endian), then one raw LZF block that must expand to `expected` = `n × stride` bytes.
+fn lzf_block(data: &[u8], n: usize, stride: usize, expected: usize) -> Result<Vec<u8>, PcdError> {
     let bad = |m: String| PcdError::Compressed(m);
-    let expected = n * stride;
     let (Some(c), Some(u)) = (data.get(0..4), data.get(4..8)) else {
         return Err(bad(format!(
             "{} bytes, shorter than its 8-byte size header",

@@ -22,6 +22,31 @@ pub struct ChannelStat {
 /// Channel counts up to which [`ChannelSums::of_image`] sums in stack arrays.
 const LOCAL_CHANNELS: usize = 16;
 
+/// Adds each valid pixel's values and squares into `sum` and `sum_sq` (`channels` long);
+/// returns the number of valid pixels.
+#[inline(always)]
+fn accumulate(
+    image: &[f32],
+    channels: usize,
+    valid_channel: usize,
+    sum: &mut [f64],
+    sum_sq: &mut [f64],
+) -> u64 {
+    let mut count = 0;
+    for px in image.chunks_exact(channels) {
+        if px[valid_channel] == 0.0 {
+            continue;
+        }
+        count += 1;
+        for ((a, q), &v) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(px) {
+            let v = v as f64;
+            *a += v;
+            *q += v * v;
+        }
+    }
+    count
+}
+
 impl ChannelSums {
     /// Sums over the pixels of `image` (pixels × `channels`, row-major) whose `valid_channel`
     /// is non-zero.
@@ -35,34 +60,20 @@ impl ChannelSums {
             return s;
         }
         if channels <= LOCAL_CHANNELS {
-            // Accumulators on the stack, which the compiler keeps out of memory; same order
-            // of additions as below, so the same sums to the bit.
+            // Accumulators on the stack, which the compiler keeps out of memory; the same loop,
+            // so the same sums to the bit.
             let (mut sum, mut sum_sq) = ([0f64; LOCAL_CHANNELS], [0f64; LOCAL_CHANNELS]);
-            for px in image.chunks_exact(channels) {
-                if px[valid_channel] == 0.0 {
-                    continue;
-                }
-                s.count += 1;
-                for ((a, q), &v) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(px) {
-                    let v = v as f64;
-                    *a += v;
-                    *q += v * v;
-                }
-            }
+            s.count = accumulate(
+                image,
+                channels,
+                valid_channel,
+                &mut sum[..channels],
+                &mut sum_sq[..channels],
+            );
             s.sum.copy_from_slice(&sum[..channels]);
             s.sum_sq.copy_from_slice(&sum_sq[..channels]);
-            return s;
-        }
-        for px in image.chunks_exact(channels) {
-            if px[valid_channel] == 0.0 {
-                continue;
-            }
-            s.count += 1;
-            for (k, &v) in px.iter().enumerate() {
-                let v = v as f64;
-                s.sum[k] += v;
-                s.sum_sq[k] += v * v;
-            }
+        } else {
+            s.count = accumulate(image, channels, valid_channel, &mut s.sum, &mut s.sum_sq);
         }
         s
     }
