@@ -69,7 +69,16 @@ fn bench_label(c: &mut Criterion) {
         }
         Ok(())
     };
-    pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, None, &mut keep).unwrap();
+    pipeline::decode_selected(
+        &rec,
+        None,
+        &cfg.decode,
+        &mut due,
+        None,
+        &Default::default(),
+        &mut keep,
+    )
+    .unwrap();
     let jobs: Vec<(Scan, ScanMotion)> = scans
         .into_iter()
         .filter_map(|s| {

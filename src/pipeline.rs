@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use crate::recording::{self, Recording, RecordingConfig, RecordingError};
 use crate::sensor::velodyne::{
-    self, Calibration, Counters, DecodeConfig, Model, ReturnMode, Scan, ScanAssembler,
+    self, Calibration, Counters, DecodeConfig, Model, ReturnMode, Scan, ScanAssembler, SkipPoints,
     VelodyneError,
 };
 
@@ -344,7 +344,7 @@ const LEAD_IN_NS: i64 = 10_000_000;
 /// Whether `scan` is an artefact of starting an assembler mid-stream; `first_ns` remembers
 /// the first point's time.
 fn is_lead_in(first_ns: &mut Option<i64>, scan: &Scan) -> bool {
-    if scan.points.is_empty() {
+    if scan.points.is_empty() && !scan.points_skipped {
         return first_ns.is_none();
     }
     let t0 = *first_ns.get_or_insert(scan.start_ns);
@@ -356,12 +356,16 @@ fn is_lead_in(first_ns: &mut Option<i64>, scan: &Scan) -> bool {
 pub struct SelectedSummary {
     pub model: String,
     pub packets: u64,
+    /// Packets fed to a scan assembler (the due ones); their points are decoded unless
+    /// their rotation's are skipped.
     pub decoded_packets: u64,
     pub corrupt_packets: u64,
     pub dropped_packets: u64,
     pub bad_messages: u64,
     pub truncated: bool,
     pub rotations: u64,
+    /// Rotations among those handed to `on_scan` whose points were left undecoded.
+    pub points_skipped: u64,
     /// Velodyne messages in MCAP chunks left compressed (no due packet could be in them).
     pub skipped_messages: u64,
     pub skips: Vec<Skip>,
@@ -384,12 +388,15 @@ impl SelectedSummary {
 /// stamps span [a, b] (as noted by the inputs pass, [`Recording::messages_kept`]) are then
 /// left compressed; a skipped chunk ends the rotation being assembled, as its packets would
 /// have (they are not due).
+///
+/// The rotations `skip` names reach `on_scan` without their points (see [`SkipPoints`]).
 pub fn decode_selected(
     rec: &Recording,
     topic: Option<&str>,
     config: &DecodeConfig,
     due: &mut dyn FnMut(i64) -> bool,
     never_due: Option<&dyn Fn(i64, i64) -> bool>,
+    skip: &SkipPoints,
     on_scan: &mut dyn FnMut(Scan) -> Result<(), String>,
 ) -> Result<SelectedSummary, PipelineError> {
     let file = rec.path().to_string();
@@ -408,6 +415,8 @@ pub fn decode_selected(
     let mut out = SelectedSummary::default();
     let mut setup: Option<(Model, Calibration)> = None;
     let mut asm: Option<(ScanAssembler, Option<i64>)> = None;
+    // Each assembler starts with the previous one's point capacity, so no scan buffer grows.
+    let mut points_hint = 0usize;
     let record_skip = |out: &mut SelectedSummary, msg_index: Option<u64>, reason: String| {
         log::warn!(
             "{file}: skipped {}: {reason}",
@@ -417,23 +426,25 @@ pub fn decode_selected(
             out.skips.push(Skip { msg_index, reason });
         }
     };
-    let absorb = |out: &mut SelectedSummary, a: &ScanAssembler| {
+    let absorb = |out: &mut SelectedSummary, a: &ScanAssembler, hint: &mut usize| {
         let c = a.counters();
         out.corrupt_packets += c.corrupt;
         out.dropped_packets += c.dropped_packets;
+        *hint = a.points_hint();
     };
     // Packets that are not due (or chunks skipped for holding none) end the rotation.
     let drop_assembler = |out: &mut SelectedSummary,
-                          asm: &mut Option<(ScanAssembler, Option<i64>)>| {
+                          asm: &mut Option<(ScanAssembler, Option<i64>)>,
+                          hint: &mut usize| {
         if let Some((a, _)) = asm.take() {
-            absorb(out, &a);
+            absorb(out, &a, hint);
         }
     };
     while let Some(item) = packets.next() {
         let skipped = packets.stats().skipped;
         if skipped != skipped_seen {
             skipped_seen = skipped;
-            drop_assembler(&mut out, &mut asm);
+            drop_assembler(&mut out, &mut asm, &mut points_hint);
         }
         let packet = match item {
             Ok(p) => p,
@@ -444,7 +455,7 @@ pub fn decode_selected(
         };
         out.packets += 1;
         if !due(packet.stamp_ns) {
-            drop_assembler(&mut out, &mut asm);
+            drop_assembler(&mut out, &mut asm, &mut points_hint);
             continue;
         }
         if setup.is_none() {
@@ -464,12 +475,13 @@ pub fn decode_selected(
             continue;
         };
         if asm.is_none() {
-            let a = ScanAssembler::new(config, *model, override_model.is_some(), calib).map_err(
-                |source| PipelineError::Velodyne {
+            let mut a = ScanAssembler::new(config, *model, override_model.is_some(), calib)
+                .map_err(|source| PipelineError::Velodyne {
                     path: file.clone(),
                     source,
-                },
-            )?;
+                })?;
+            a.skip_points(skip.clone());
+            a.set_points_hint(points_hint);
             asm = Some((a, None));
         }
         let Some((a, lead_in)) = asm.as_mut() else {
@@ -490,6 +502,7 @@ pub fn decode_selected(
                         continue;
                     }
                     out.rotations += 1;
+                    out.points_skipped += u64::from(scan.points_skipped);
                     on_scan(scan).map_err(PipelineError::Sink)?;
                 }
             }
@@ -498,7 +511,7 @@ pub fn decode_selected(
     }
     if packets.stats().skipped != skipped_seen {
         // Chunks skipped at the end: their packets would have ended the rotation unfinished.
-        drop_assembler(&mut out, &mut asm);
+        drop_assembler(&mut out, &mut asm, &mut points_hint);
     }
     if let Some((mut a, mut lead_in)) = asm.take() {
         for scan in a.finish() {
@@ -506,18 +519,22 @@ pub fn decode_selected(
                 continue;
             }
             out.rotations += 1;
+            out.points_skipped += u64::from(scan.points_skipped);
             on_scan(scan).map_err(PipelineError::Sink)?;
         }
-        absorb(&mut out, &a);
+        absorb(&mut out, &a, &mut points_hint);
     }
     let stats = packets.stats();
     out.bad_messages = stats.errors;
     out.truncated = stats.truncated;
     out.skipped_messages = stats.skipped;
     log::info!(
-        "{file}: {} packets read, {} decoded; {} Velodyne messages left compressed",
+        "{file}: {} packets read, {} assembled; {} rotations, {} of them without decoding \
+         their points; {} Velodyne messages left compressed",
         out.packets,
         out.decoded_packets,
+        out.rotations,
+        out.points_skipped,
         stats.skipped
     );
     if setup.is_none() && out.packets > 0 && out.decoded_packets == 0 && out.corrupt_packets > 0 {

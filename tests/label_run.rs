@@ -291,7 +291,7 @@ fn ctrv_beats_the_paper_compensation_at_70_kmh_in_curves() {
 #[test]
 fn windowed_decoding_returns_the_rotations_of_a_continuous_decode() {
     use labeler::pipeline;
-    use labeler::sensor::velodyne::{DecodeConfig, Scan};
+    use labeler::sensor::velodyne::{DecodeConfig, Scan, SkipPoints};
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     simulate(dir, "8", "1.6s", &[]);
@@ -305,22 +305,58 @@ fn windowed_decoding_returns_the_rotations_of_a_continuous_decode() {
     })
     .unwrap();
     let t0 = all[0].start_ns;
+    let mut spans_hit = 0;
     // Windows opening at awkward places: mid-rotation, near a cut, right after one.
     for open_ms in [0i64, 37, 95, 99, 101, 250, 333, 712] {
         let from = t0 + open_ms * 1_000_000;
-        let mut got: Vec<Scan> = Vec::new();
-        pipeline::decode_selected(
-            &rec,
-            None,
-            &cfg,
-            &mut |t| t >= from && t < from + 400_000_000,
-            None,
-            &mut |s| {
-                got.push(s);
-                Ok(())
-            },
-        )
-        .unwrap();
+        let window = |skip: &SkipPoints| {
+            let mut got: Vec<Scan> = Vec::new();
+            pipeline::decode_selected(
+                &rec,
+                None,
+                &cfg,
+                &mut |t| t >= from && t < from + 400_000_000,
+                None,
+                skip,
+                &mut |s| {
+                    got.push(s);
+                    Ok(())
+                },
+            )
+            .unwrap();
+            got
+        };
+        let got = window(&SkipPoints::default());
+        // Leaving out the points of incomplete rotations, and of those starting in the
+        // window's second 100 ms, changes nothing else: same rotations, same starts.
+        let spans_ns = vec![(from + 100_000_000, from + 200_000_000)];
+        let skip = SkipPoints {
+            incomplete: true,
+            spans_ns: spans_ns.clone(),
+            ..Default::default()
+        };
+        let lean = window(&skip);
+        assert_eq!(lean.len(), got.len(), "window at {open_ms} ms");
+        for (a, b) in lean.iter().zip(&got) {
+            let in_span = a.start_ns >= spans_ns[0].0 && a.start_ns <= spans_ns[0].1;
+            assert_eq!(
+                (a.start_ns, a.complete, a.packets),
+                (b.start_ns, b.complete, b.packets)
+            );
+            if a.points_skipped {
+                assert!(!a.complete || in_span, "window at {open_ms} ms");
+            } else {
+                assert!(a.complete, "window at {open_ms} ms");
+                assert_eq!(a, b);
+            }
+        }
+        // A 100 ms span holds the start of one rotation (less the margin, 90 % of them).
+        let skipped_complete = lean
+            .iter()
+            .filter(|s| s.points_skipped && s.complete)
+            .count();
+        assert!(skipped_complete <= 1, "window at {open_ms} ms");
+        spans_hit += skipped_complete;
         let complete: Vec<&Scan> = got.iter().filter(|s| s.complete).collect();
         assert!(
             !complete.is_empty(),
@@ -334,6 +370,10 @@ fn windowed_decoding_returns_the_rotations_of_a_continuous_decode() {
             assert_eq!(twin.points, s.points, "window at {open_ms} ms");
         }
     }
+    assert!(
+        spans_hit >= 5,
+        "{spans_hit} of 8 windows skipped a complete rotation"
+    );
 }
 
 #[test]
@@ -467,10 +507,18 @@ fn skipping_chunks_without_due_packets_decodes_the_same_rotations() {
         let never_due = |a: i64, b: i64| windows.iter().all(|&(wa, wb)| b < wa || a >= wb);
         let mut decode = |skip: Option<&dyn Fn(i64, i64) -> bool>| {
             let mut got: Vec<Scan> = Vec::new();
-            let summary = pipeline::decode_selected(&rec, None, &cfg, &mut due, skip, &mut |s| {
-                got.push(s);
-                Ok(())
-            })
+            let summary = pipeline::decode_selected(
+                &rec,
+                None,
+                &cfg,
+                &mut due,
+                skip,
+                &Default::default(),
+                &mut |s| {
+                    got.push(s);
+                    Ok(())
+                },
+            )
             .unwrap();
             (got, summary.skipped_messages)
         };

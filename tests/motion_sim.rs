@@ -739,3 +739,80 @@ fn real_lidar_only_bags_give_empty_inputs_and_profile_extrinsics() {
         assert!(traj.is_empty() && traj.pose_at(1_673_400_472_000_000_000).is_none());
     }
 }
+
+/// The spans said to hold no pose under the variance gate, against `pose_at` sampled every
+/// 0.5 ms: no sampled time inside a span has a pose that passes, and the spans cover the
+/// stretches they must (outside the fixes, a gap, segments above the gate at both ends).
+#[test]
+fn refused_spans_hold_no_pose_that_passes_the_gate() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("var.mcap");
+    let mut bag = output::Bag::new(std::fs::File::create(&path).unwrap()).unwrap();
+    let t0 = 1_704_067_200_000_000_000i64;
+    // (σe², σn²) per fix at 10 Hz; None = fix missing (fixes 9–15: a 0.8 s gap).
+    let var: Vec<Option<(f64, f64)>> = [
+        (0.01, 0.01),
+        (0.9, 0.01),
+        (0.9, 0.01),
+        (0.9, 0.9),
+        (0.01, 0.9),
+        (0.01, 0.9),
+        (0.49, 0.49),
+        (0.5, 0.5),
+        (0.51, 0.01),
+    ]
+    .into_iter()
+    .map(Some)
+    .chain(std::iter::repeat_n(None, 7))
+    .chain([(2.0, 2.0), (2.0, 2.0), (0.01, 0.01)].into_iter().map(Some))
+    .collect();
+    for (k, v) in var.iter().enumerate() {
+        let t = t0 + k as i64 * 100_000_000;
+        let q = [0.0, 0.0, 0.0, 1.0];
+        bag.write(2, t, &msgs::imu(t, "gnss", q, [1e-6; 3], 0.1, 1e-6))
+            .unwrap();
+        if let Some((ve, vn)) = v {
+            let fix = msgs::nav_sat_fix(t, "gnss", 2, [48.7, 2.2, 100.0], [*ve, *vn, 4.0 * ve]);
+            bag.write(1, t, &fix).unwrap();
+        }
+    }
+    bag.finish().unwrap();
+    let rec = labeler::recording::open(&path).unwrap();
+    let inputs =
+        motion::read_inputs(&rec, &MotionConfig::default(), &default_vehicles(), None).unwrap();
+    let proj = Projector::local(48.7, 2.2).unwrap();
+    let traj = Trajectory::new(&inputs, &proj, 0.5).unwrap();
+    let max = 0.5;
+    let spans = traj.spans_refused_ns(max);
+    assert!(spans.windows(2).all(|w| w[0].1 < w[1].0), "{spans:?}");
+    let inside = |t: i64| spans.iter().any(|&(a, b)| a <= t && t <= b);
+    let passes = |t: i64| {
+        traj.pose_at(t)
+            .is_some_and(|p| p.sigma_e_m.powi(2) <= max && p.sigma_n_m.powi(2) <= max)
+    };
+    let (mut refused, mut covered) = (0, 0);
+    let mut t = t0 - 200_000_000;
+    while t <= t0 + 2_100_000_000 {
+        let ok = passes(t);
+        assert!(!(ok && inside(t)), "t0 + {} ns passes the gate", t - t0);
+        refused += usize::from(!ok);
+        covered += usize::from(inside(t));
+        t += 500_000;
+    }
+    // Before the first fix; fixes 1–3 (σe² above at both ends of 1–2, 2–3) and 3–5 (σn²);
+    // the gap 8–16 merged with 16–17; after the last. Fix 6–8 (0.49, 0.5, 0.51) is not
+    // refused throughout, nor 0–1, 5–6 or 17–18.
+    let ms = |k: i64| t0 + k * 100_000_000;
+    for (a, b) in [(ms(1), ms(5)), (ms(8), ms(17))] {
+        assert!(
+            spans.contains(&(a, b)),
+            "[{}, {}] in {spans:?}",
+            a - t0,
+            b - t0
+        );
+    }
+    assert_eq!(spans.first().map(|s| s.1), Some(t0 - 1));
+    assert_eq!(spans.last().map(|s| s.0), Some(ms(18) + 1));
+    // What is left out: the parts of segments with one end under the gate.
+    assert!(covered * 10 >= refused * 8, "{covered} of {refused}");
+}

@@ -89,6 +89,7 @@ fn random_scan(rng: &mut Rng, rows: usize, firings: usize) -> Scan {
         row_elevation_deg: (0..rows).map(|r| 15.0 - r as f32).collect(),
         clock: ClockSource::Sensor,
         points,
+        points_skipped: false,
     }
 }
 

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use labeler::sensor::velodyne::testing::Synth;
 use labeler::sensor::velodyne::{
     Calibration, ClockSource, DecodeConfig, Model, ReturnFilter, ReturnMode, Scan, ScanAssembler,
-    RETURN_LAST, RETURN_STRONGEST,
+    SkipPoints, RETURN_LAST, RETURN_STRONGEST, SKIP_SPAN_MARGIN_NS,
 };
 
 const HOUR_NS: i64 = 3_600_000_000_000;
@@ -476,4 +476,114 @@ fn synchronised_sensor_clock_is_kept() {
     assert_eq!(asm.clock(), Some(ClockSource::Sensor));
     assert_eq!(asm.counters().clock_changes, 0);
     assert!(scans.iter().all(|s| s.clock == ClockSource::Sensor));
+}
+
+/// Rotations left undecoded keep every field but their points and end: the same start,
+/// completeness, packets, drops, rate and clock as decoded, the same counters, and the other
+/// rotations the same points. Checked over a cut inside packets, a long interruption (a new
+/// segment, so rotations not started by a crossing) and dual returns.
+#[test]
+fn skipped_rotations_keep_their_start_completeness_and_counts() {
+    for (model, mode, step) in [
+        (Model::Vlp32c, ReturnMode::Strongest, 20),
+        (Model::Vlp16, ReturnMode::Dual, 40),
+    ] {
+        let s = synth(model, mode, step);
+        let config = DecodeConfig {
+            cut_azimuth_deg: 123.4,
+            ..DecodeConfig::default()
+        };
+        let (packets, _) = stream(&s, 1500, 490_000 * HOUR_NS, &config);
+        // A 120-packet hole (over half a rotation): the assembler starts a new segment.
+        let fed: Vec<&(i64, [u8; 1206])> = packets
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !(600..720).contains(i))
+            .map(|(_, p)| p)
+            .collect();
+        let run = |skip: Option<SkipPoints>| {
+            let mut asm =
+                ScanAssembler::new(&config, model, false, &Calibration::builtin(model)).unwrap();
+            if let Some(skip) = skip {
+                asm.skip_points(skip);
+            }
+            let mut scans = Vec::new();
+            for (stamp, p) in &fed {
+                scans.extend(asm.push(*stamp, p).unwrap());
+            }
+            scans.extend(asm.finish());
+            (scans, asm.counters())
+        };
+        let (reference, counters) = run(None);
+        assert!(reference.len() >= 8, "{} scans", reference.len());
+        assert!(reference.iter().any(|s| !s.complete));
+        // Spans around the starts of the second and of the next-to-last complete rotations.
+        let complete: Vec<&Scan> = reference.iter().filter(|s| s.complete).collect();
+        let mid = |s: &Scan| (s.start_ns - 30_000_000, s.start_ns + 30_000_000);
+        let spans = vec![mid(complete[1]), mid(complete[complete.len() - 2])];
+        let cases = [
+            SkipPoints {
+                all: true,
+                ..Default::default()
+            },
+            SkipPoints {
+                incomplete: true,
+                spans_ns: spans.clone(),
+                ..Default::default()
+            },
+        ];
+        for skip in cases {
+            let (scans, c) = run(Some(skip.clone()));
+            assert_eq!(c, counters, "{model:?} {skip:?}");
+            assert_eq!(scans.len(), reference.len());
+            let mut skipped = 0;
+            for (a, r) in scans.iter().zip(&reference) {
+                let fields = |s: &Scan| {
+                    (
+                        s.index,
+                        s.start_ns,
+                        s.complete,
+                        s.packets,
+                        s.dropped_packets,
+                        s.rpm,
+                        s.clock,
+                        s.return_mode,
+                    )
+                };
+                assert_eq!(fields(a), fields(r), "{model:?} {skip:?}");
+                if a.points_skipped {
+                    skipped += 1;
+                    assert!(a.points.is_empty() && a.end_ns <= r.end_ns);
+                    let in_span = spans
+                        .iter()
+                        .any(|&(x, y)| x <= a.start_ns && a.start_ns <= y);
+                    assert!(
+                        skip.all || !r.complete || in_span,
+                        "{model:?} scan {}",
+                        a.index
+                    );
+                } else {
+                    assert!(!skip.all);
+                    assert_eq!(a, r, "{model:?} scan {}", a.index);
+                    // Outside the spans' inner parts (less the margin) and started by a
+                    // crossing: decoded.
+                    let inner = spans.iter().any(|&(x, y)| {
+                        x <= a.start_ns - 2_000_000
+                            && a.start_ns + SKIP_SPAN_MARGIN_NS + 2_000_000 <= y
+                    });
+                    assert!(!inner || !r.complete, "{model:?} scan {} decoded", a.index);
+                }
+            }
+            let expected = if skip.all {
+                reference.len()
+            } else {
+                reference.iter().filter(|s| !s.complete).count() + 2
+            };
+            // Incomplete rotations ended by the interruption still started with a crossing.
+            assert!(
+                skipped >= 3 && skipped <= expected,
+                "{model:?} {skipped} of {expected}"
+            );
+        }
+    }
 }

@@ -340,6 +340,7 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             &cfg.decode,
             &mut due,
             Some(&never_due),
+            &Default::default(),
             &mut on_scan,
         )?;
         if let Some(e) = failure {

@@ -91,7 +91,12 @@ pub fn run(args: GridsArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             }
             Ok(())
         };
-        pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, None, &mut on_scan)?;
+        // Only the rotations' starts are wanted: no point is decoded.
+        let skip = crate::sensor::velodyne::SkipPoints {
+            all: true,
+            ..Default::default()
+        };
+        pipeline::decode_selected(&rec, None, &cfg.decode, &mut due, None, &skip, &mut on_scan)?;
     } else if let Some(step) = args.every {
         let odo = Odometer::new(&samples);
         let mut next = 0.0;

@@ -22,7 +22,7 @@ use crate::map::{self, RoadMap, SourceMap};
 use crate::motion;
 use crate::pipeline::{self, LabelSetup, LabelledRotation, ScanMotion};
 use crate::recording;
-use crate::sensor::velodyne::Scan;
+use crate::sensor::velodyne::{Scan, SkipPoints};
 
 /// How often the staging folder's filesystem is flushed while a run writes it (see
 /// [`dataset::PeriodicFlush`]).
@@ -730,12 +730,20 @@ fn label_recording(
                     .is_some_and(|d| !selector.borrow().due(Some(d)))
         };
         let extent = road.extent_m();
+        // `take` refuses a rotation on its start and completeness alone in these cases, so
+        // their points are not decoded (the skip counts stay those of decoded rotations).
+        let skip = SkipPoints {
+            all: false,
+            incomplete: true,
+            spans_ns: trajectory.spans_refused_ns(cfg.select.max_variance_m2),
+        };
         let result = pipeline::decode_selected(
             &rec,
             None,
             &cfg.decode,
             &mut due,
             Some(&never_due),
+            &skip,
             &mut |scan: Scan| {
                 candidates += 1;
                 let base = trajectory.pose_at(scan.start_ns);

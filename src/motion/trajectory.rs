@@ -196,6 +196,44 @@ impl Trajectory {
         Some((self.base.first()?.t_ns, self.base.last()?.t_ns))
     }
 
+    /// Stamp spans (sorted, disjoint, closed, ns) in which [`Self::pose_at`] gives no pose
+    /// with σe² and σn² both at most `max_variance_m2`: before the first fix, after the last,
+    /// across gaps, and over fix-to-fix segments whose σe (or σn) is above the gate at both
+    /// ends. σ is interpolated linearly and is never negative, so it stays above in between; a
+    /// relative margin of 1e-9 keeps the interpolation's rounding on the safe side.
+    pub fn spans_refused_ns(&self, max_variance_m2: f64) -> Vec<(i64, i64)> {
+        let b = &self.base;
+        let (Some(first), Some(last)) = (b.first(), b.last()) else {
+            return vec![(i64::MIN, i64::MAX)];
+        };
+        let limit = max_variance_m2 * (1.0 + 1e-9);
+        let above = |s: f64| s.is_nan() || (s >= 0.0 && s * s > limit);
+        let mut spans: Vec<(i64, i64)> = Vec::new();
+        let mut push = |a: i64, z: i64| {
+            if a > z {
+                return;
+            }
+            match spans.last_mut() {
+                Some(l) if a <= l.1.saturating_add(1) => l.1 = l.1.max(z),
+                _ => spans.push((a, z)),
+            }
+        };
+        push(i64::MIN, first.t_ns - 1);
+        for w in b.windows(2) {
+            let (p, q) = (&w[0], &w[1]);
+            if q.t_ns - p.t_ns > self.max_gap_ns {
+                // No pose strictly inside; at q's stamp the next segment decides.
+                push(p.t_ns, q.t_ns - 1);
+            } else if (above(p.sigma_e_m) && above(q.sigma_e_m))
+                || (above(p.sigma_n_m) && above(q.sigma_n_m))
+            {
+                push(p.t_ns, q.t_ns);
+            }
+        }
+        push(last.t_ns + 1, i64::MAX);
+        spans
+    }
+
     /// (roll, pitch, unwrapped true yaw, σ yaw) at `t_ns`.
     fn attitude_at(&self, t_ns: i64) -> Option<(f64, f64, f64, f64)> {
         let a = &self.att;

@@ -24,7 +24,10 @@ use serde::{Deserialize, Serialize};
 pub use calib::{Calibration, LaserCalibration, VLP32C_LASERS_DEG};
 pub use range_image::{RangeImage, CHANNELS, NO_POINT};
 pub use raw::{packet_info, PacketInfo, RawError, RawPacket};
-pub use scan::{ClockSource, Counters, Point, Scan, ScanAssembler, RETURN_LAST, RETURN_STRONGEST};
+pub use scan::{
+    ClockSource, Counters, Point, Scan, ScanAssembler, SkipPoints, RETURN_LAST, RETURN_STRONGEST,
+    SKIP_SPAN_MARGIN_NS,
+};
 
 /// Errors of the Velodyne stage above the raw layout. The caller adds file and message index.
 #[derive(Debug, thiserror::Error)]

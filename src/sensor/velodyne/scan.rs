@@ -60,8 +60,43 @@ pub struct Scan {
     pub row_elevation_deg: Vec<f32>,
     /// Clock the stamps of the scan's first packet were put on.
     pub clock: ClockSource,
-    /// Points in firing order.
+    /// Points in firing order; empty when [`SkipPoints`] left them undecoded.
     pub points: Vec<Point>,
+    /// The rotation's points were not decoded ([`ScanAssembler::skip_points`]): `points` is
+    /// empty and `end_ns` is its last packet's stamp; every other field is as decoded.
+    pub points_skipped: bool,
+}
+
+/// Rotations whose points the caller will not use, left undecoded: a caller that refuses a
+/// rotation on its start time or completeness alone (the labeller's selection) saves the
+/// decoding. The rotation's start, completeness, packets, drops and rate stay exact.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SkipPoints {
+    /// Every rotation (only times and completeness are wanted).
+    pub all: bool,
+    /// Rotations not started by a crossing of the cut (they are never complete).
+    pub incomplete: bool,
+    /// Sorted, disjoint `[from, to]` stamp spans, ns: a rotation whose first packet is stamped
+    /// `t` is skipped when `[t, t + SKIP_SPAN_MARGIN_NS]` lies inside one.
+    pub spans_ns: Vec<(i64, i64)>,
+}
+
+/// A rotation starts at most one packet (under 1.4 ms on every supported model) after the
+/// stamp of the packet that opens it; ten times that is the margin [`SkipPoints::spans_ns`]
+/// must hold beyond it.
+pub const SKIP_SPAN_MARGIN_NS: i64 = 10_000_000;
+
+impl SkipPoints {
+    /// Whether a rotation opened by a packet stamped `stamp_ns` is skipped.
+    fn skips(&self, stamp_ns: i64, started_by_crossing: bool) -> bool {
+        if self.all || (self.incomplete && !started_by_crossing) {
+            return true;
+        }
+        let i = self.spans_ns.partition_point(|s| s.1 < stamp_ns);
+        self.spans_ns.get(i).is_some_and(|&(a, b)| {
+            a <= stamp_ns && stamp_ns.saturating_add(SKIP_SPAN_MARGIN_NS) <= b
+        })
+    }
 }
 
 /// Which clock point stamps are on.
@@ -129,6 +164,8 @@ struct Builder {
     dropped: u64,
     sweep_cdeg: f64,
     sweep_ns: i64,
+    /// Points not decoded (see [`SkipPoints`]); stamps still bound the rotation.
+    skip: bool,
 }
 
 impl Builder {
@@ -169,8 +206,9 @@ pub struct ScanAssembler {
     clock_tolerance_ns: i64,
     /// None until the first accepted packet.
     clock: Option<ClockSource>,
-    /// Capacity for a new scan's points: the size of the last one emitted, and some.
+    /// Capacity for a new scan's points: the size of the last one decoded, and some.
     points_hint: usize,
+    skip: SkipPoints,
 }
 
 /// A difference of two azimuths in [0, 36000) wrapped into (-18000, 18000]. Branches, not
@@ -233,7 +271,24 @@ impl ScanAssembler {
             clock_tolerance_ns: (config.clock_tolerance_s * 1e9) as i64,
             clock: None,
             points_hint: 0,
+            skip: SkipPoints::default(),
         })
+    }
+
+    /// Leave the points of the rotations `skip` names undecoded from now on.
+    pub fn skip_points(&mut self, skip: SkipPoints) {
+        self.skip = skip;
+    }
+
+    /// Capacity a new scan's points start with (the last decoded scan's size and an eighth).
+    pub fn points_hint(&self) -> usize {
+        self.points_hint
+    }
+
+    /// Start new scans with room for `n` points: an assembler that follows another on the
+    /// same stream then grows no buffer.
+    pub fn set_points_hint(&mut self, n: usize) {
+        self.points_hint = n;
     }
 
     pub fn model(&self) -> Model {
@@ -391,7 +446,7 @@ impl ScanAssembler {
         }
         let rot0 = rot[0];
         {
-            let b0 = self.builder(rot0, mode, clock);
+            let b0 = self.builder(rot0, mode, clock, base_ns);
             b0.packets += 1;
             b0.dropped += dropped_here;
             b0.touch(base_ns);
@@ -408,7 +463,7 @@ impl ScanAssembler {
                 .open
                 .binary_search_by_key(&rot0, |b| b.rotation)
                 .unwrap_or_else(|i| i);
-            if let Some(bl) = self.open.get_mut(pos) {
+            if let Some(bl) = self.open.get_mut(pos).filter(|bl| !bl.skip) {
                 let n0 = bl.points.len();
                 decoder.decode(&p, base_ns, &mut bl.points, |_| {});
                 // Stamps grow in firing order: the first and last point bound them.
@@ -441,9 +496,12 @@ impl ScanAssembler {
                     self.counters.late_points += 1;
                     continue;
                 }
-                let bl = self.builder(r, mode, clock);
+                let bl = self.builder(r, mode, clock, base_ns);
+                // A skipped rotation is still touched: its start stays the decoded one's.
                 bl.touch(pt.stamp_ns);
-                bl.points.push(*pt);
+                if !bl.skip {
+                    bl.points.push(*pt);
+                }
             }
             self.pts = pts;
             self.blks = blks;
@@ -482,24 +540,38 @@ impl ScanAssembler {
             .collect()
     }
 
-    fn builder(&mut self, rotation: i64, mode: ReturnMode, clock: ClockSource) -> &mut Builder {
+    /// The open rotation `rotation`, opened by the packet stamped `stamp_ns` when new.
+    fn builder(
+        &mut self,
+        rotation: i64,
+        mode: ReturnMode,
+        clock: ClockSource,
+        stamp_ns: i64,
+    ) -> &mut Builder {
         let pos = match self.open.binary_search_by_key(&rotation, |b| b.rotation) {
             Ok(i) => i,
             Err(i) => {
+                let started_by_crossing = rotation > self.segment_first;
+                let skip = self.skip.skips(stamp_ns, started_by_crossing);
                 self.open.insert(
                     i,
                     Builder {
                         rotation,
                         clock,
-                        started_by_crossing: rotation > self.segment_first,
+                        started_by_crossing,
                         return_mode: mode,
-                        points: Vec::with_capacity(self.points_hint),
+                        points: if skip {
+                            Vec::new()
+                        } else {
+                            Vec::with_capacity(self.points_hint)
+                        },
                         start_ns: i64::MAX,
                         end_ns: i64::MIN,
                         packets: 0,
                         dropped: 0,
                         sweep_cdeg: 0.0,
                         sweep_ns: 0,
+                        skip,
                     },
                 );
                 i
@@ -522,7 +594,9 @@ impl ScanAssembler {
         } else {
             (0, 0)
         };
-        self.points_hint = b.points.len() + b.points.len() / 8;
+        if !b.skip {
+            self.points_hint = b.points.len() + b.points.len() / 8;
+        }
         let index = self.next_index;
         self.next_index += 1;
         self.counters.scans += 1;
@@ -540,6 +614,7 @@ impl ScanAssembler {
             row_elevation_deg: self.decoder.row_elevation_deg.clone(),
             clock: b.clock,
             points: b.points,
+            points_skipped: b.skip,
         }
     }
 }
