@@ -199,10 +199,12 @@ pub fn write_preview(
         source,
     };
     let mut png = Vec::new();
+    // Paeth with the fast deflater: on 60 previews of the 10-minute drive, 127 KB in 1.00 ms
+    // each against Sub's 257 KB in 1.41 ms (the doubled rows predict from the row above).
     image::codecs::png::PngEncoder::new_with_quality(
         &mut png,
         image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::Sub,
+        image::codecs::png::FilterType::Paeth,
     )
     .write_image(
         img.as_raw(),
