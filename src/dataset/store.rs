@@ -217,8 +217,11 @@ impl Store {
 
 use std::io::Write as _;
 
-/// xxh3-128 of a file's bytes (memory-mapped), or of every file under a folder (sorted
-/// relative paths and their bytes), as 32 hex digits.
+/// Bytes of a file hashed as one block by [`hash_path`].
+const HASH_BLOCK_BYTES: usize = 16 << 20;
+
+/// xxh3-128 of a file (memory-mapped; its length and the xxh3-128 of each 16 MiB block), or
+/// of every file under a folder (sorted relative paths, then as for a file), as 32 hex digits.
 pub fn hash_path(path: &Path) -> io::Result<String> {
     use xxhash_rust::xxh3::Xxh3;
     let mut h = Xxh3::new();
@@ -243,7 +246,16 @@ pub fn hash_path(path: &Path) -> io::Result<String> {
             // SAFETY: read-only map of an input file; a concurrent writer would change the
             // hash, which only forces a relabel.
             let map = unsafe { memmap2::Mmap::map(&f)? };
-            h.update(&map);
+            // Blocks hashed in parallel, then their digests in order: a recording is hashed
+            // on every core instead of one (the run waits for it before anything else).
+            use rayon::prelude::*;
+            let digests: Vec<u128> = map
+                .par_chunks(HASH_BLOCK_BYTES)
+                .map(xxhash_rust::xxh3::xxh3_128)
+                .collect();
+            for d in digests {
+                h.update(&d.to_le_bytes());
+            }
         }
     }
     Ok(format!("{:032x}", h.digest128()))
@@ -363,5 +375,26 @@ mod tests {
         fs::write(d.join("metadata.yaml"), b"2").unwrap();
         assert_ne!(h2, hash_path(&d).unwrap());
         assert_eq!(hash_str("a"), hash_str("a"));
+    }
+
+    #[test]
+    fn hashes_see_every_block_and_their_order() {
+        let tmp = tempfile::tempdir().unwrap();
+        let f = tmp.path().join("a.bin");
+        let n = HASH_BLOCK_BYTES;
+        let mut bytes: Vec<u8> = (0..2 * n + 3).map(|i| (i % 251) as u8).collect();
+        fs::write(&f, &bytes).unwrap();
+        let h = hash_path(&f).unwrap();
+        assert_eq!(h, hash_path(&f).unwrap());
+        // A byte of the last, short block; then the first two blocks swapped.
+        bytes[2 * n + 1] ^= 1;
+        fs::write(&f, &bytes).unwrap();
+        let h_last = hash_path(&f).unwrap();
+        bytes[2 * n + 1] ^= 1;
+        let (a, b) = bytes.split_at_mut(n);
+        a.swap_with_slice(&mut b[..n]);
+        fs::write(&f, &bytes).unwrap();
+        let h_swapped = hash_path(&f).unwrap();
+        assert!(h != h_last && h != h_swapped && h_last != h_swapped);
     }
 }
