@@ -332,7 +332,7 @@ fn windowed_decoding_returns_the_rotations_of_a_continuous_decode() {
         let spans_ns = vec![(from + 100_000_000, from + 200_000_000)];
         let skip = SkipPoints {
             incomplete: true,
-            spans_ns: spans_ns.clone(),
+            spans_ns: spans_ns.clone().into(),
             ..Default::default()
         };
         let lean = window(&skip);

@@ -528,7 +528,7 @@ fn skipped_rotations_keep_their_start_completeness_and_counts() {
             },
             SkipPoints {
                 incomplete: true,
-                spans_ns: spans.clone(),
+                spans_ns: spans.clone().into(),
                 ..Default::default()
             },
         ];

@@ -735,7 +735,9 @@ fn label_recording(
         let skip = SkipPoints {
             all: false,
             incomplete: true,
-            spans_ns: trajectory.spans_refused_ns(cfg.select.max_variance_m2),
+            spans_ns: trajectory
+                .spans_refused_ns(cfg.select.max_variance_m2)
+                .into(),
         };
         let result = pipeline::decode_selected(
             &rec,

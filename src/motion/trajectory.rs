@@ -218,10 +218,13 @@ impl Trajectory {
                 _ => spans.push((a, z)),
             }
         };
-        push(i64::MIN, first.t_ns - 1);
+        // Checked ends: a fix stamped at either end of the i64 range leaves no span beyond it.
+        if let Some(z) = first.t_ns.checked_sub(1) {
+            push(i64::MIN, z);
+        }
         for w in b.windows(2) {
             let (p, q) = (&w[0], &w[1]);
-            if q.t_ns - p.t_ns > self.max_gap_ns {
+            if q.t_ns.saturating_sub(p.t_ns) > self.max_gap_ns {
                 // No pose strictly inside; at q's stamp the next segment decides.
                 push(p.t_ns, q.t_ns - 1);
             } else if (above(p.sigma_e_m) && above(q.sigma_e_m))
@@ -230,7 +233,9 @@ impl Trajectory {
                 push(p.t_ns, q.t_ns);
             }
         }
-        push(last.t_ns + 1, i64::MAX);
+        if let Some(a) = last.t_ns.checked_add(1) {
+            push(a, i64::MAX);
+        }
         spans
     }
 

@@ -77,8 +77,9 @@ pub struct SkipPoints {
     /// Rotations not started by a crossing of the cut (they are never complete).
     pub incomplete: bool,
     /// Sorted, disjoint `[from, to]` stamp spans, ns: a rotation whose first packet is stamped
-    /// `t` is skipped when `[t, t + SKIP_SPAN_MARGIN_NS]` lies inside one.
-    pub spans_ns: Vec<(i64, i64)>,
+    /// `t` is skipped when `[t, t + SKIP_SPAN_MARGIN_NS]` lies inside one. Shared, since every
+    /// assembler of a stream gets a copy.
+    pub spans_ns: std::sync::Arc<[(i64, i64)]>,
 }
 
 /// A rotation starts at most one packet (under 1.4 ms on every supported model) after the
