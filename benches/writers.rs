@@ -40,6 +40,7 @@ fn bench(c: &mut Criterion) {
             let opt = ParquetOptions {
                 row_group_scans: 8,
                 zstd_level: level,
+                ..Default::default()
             };
             b.iter(|| {
                 let path = d.join(format!("dataset_zstd{level}.parquet"));

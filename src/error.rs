@@ -37,3 +37,16 @@ pub mod exit {
     pub const USAGE: i32 = 2;
     pub const DATA_LOSS: i32 = 3;
 }
+
+/// An error and its causes, outermost first, joined by ": " (each cause once: the messages
+/// of this crate's errors do not repeat their source).
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cur = c.source();
+    }
+    s
+}

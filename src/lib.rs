@@ -18,6 +18,7 @@ pub mod label;
 pub mod map;
 pub mod motion;
 pub mod pipeline;
+pub mod platform;
 pub mod recording;
 pub mod sensor;
 pub mod sim;

@@ -9,7 +9,7 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
-use super::run::{load_maps, open_drive, Drive};
+use crate::pipeline::{load_maps, open_drive, Drive};
 use super::{Ctx, UsageError};
 use crate::config::Config;
 use crate::dataset::manifest::Manifest;
@@ -189,7 +189,7 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let (mut matched, mut unmatched, mut scans_done) = (0u64, 0u64, 0usize);
     let bar = super::progress_bar(Some(manifest.scans as u64), "eval", ctx);
 
-    let (found, _) = super::run::find_recordings(&args.recordings)?;
+    let (found, _) = crate::pipeline::find_recordings(&args.recordings)?;
     let maps = load_maps(&args.maps, None, &cfg)?;
     for r in &manifest.recordings {
         let sp = dir.join("state").join(format!("{}.json", r.recording));

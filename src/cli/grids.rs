@@ -8,7 +8,7 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
-use super::run::{load_maps, open_drive, Drive};
+use crate::pipeline::{load_maps, open_drive, Drive};
 use super::{Ctx, UsageError};
 use crate::dataset;
 use crate::error::Outcome;

@@ -13,14 +13,12 @@ use serde::Serialize;
 use super::Ctx;
 use crate::dataset;
 use crate::error::Outcome;
-use crate::evidential::mapper::{self, EgoMotion, GridObject, GridPoint, Mapper};
-use crate::evidential::odometry::{ego_motion, CtrvEkf};
+use crate::evidential::mapper::{self, GridObject};
 use crate::evidential::source::{load_source, MassSource};
-use crate::evidential::{fusion, Mass};
-use crate::motion::{self, Compensation};
-use crate::pipeline;
+use crate::motion;
+use crate::pipeline::{self, roadmap::MappedRotation, roadmap::RoadMapping};
 use crate::recording;
-use crate::sensor::velodyne::{self, RangeImage, Scan};
+use crate::sensor::velodyne::Scan;
 
 /// Example: `labeler roadmap recordings/roundabout_s7.mcap --models cart.json,sph.json,int.json --out out/roadmap --png`
 ///
@@ -81,95 +79,6 @@ struct ObjectLine<'a> {
     object: &'a GridObject,
 }
 
-/// CAN odometry fed in time order up to each rotation's start.
-struct Odometry<'a> {
-    ekf: CtrvEkf,
-    speeds: &'a [motion::Speed],
-    yaw_rates: &'a [motion::YawRate],
-    next_speed: usize,
-    next_yaw_rate: usize,
-    t_ns: Option<i64>,
-    speed_var: f64,
-    yaw_rate_var: f64,
-}
-
-impl Odometry<'_> {
-    fn advance(&mut self, t_ns: i64) {
-        let dt = |ekf: &mut CtrvEkf, from: &mut Option<i64>, to: i64| {
-            if let Some(f) = *from {
-                if to > f {
-                    ekf.predict((to - f) as f64 * 1e-9);
-                }
-            }
-            *from = Some(to.max(from.unwrap_or(to)));
-        };
-        loop {
-            let s = self
-                .speeds
-                .get(self.next_speed)
-                .filter(|s| s.stamp_ns <= t_ns);
-            let w = self
-                .yaw_rates
-                .get(self.next_yaw_rate)
-                .filter(|w| w.stamp_ns <= t_ns);
-            match (s, w) {
-                (Some(s), w) if w.is_none_or(|w| s.stamp_ns <= w.stamp_ns) => {
-                    dt(&mut self.ekf, &mut self.t_ns, s.stamp_ns);
-                    self.ekf.update_speed(s.speed_mps, self.speed_var);
-                    self.next_speed += 1;
-                }
-                (_, Some(w)) => {
-                    dt(&mut self.ekf, &mut self.t_ns, w.stamp_ns);
-                    self.ekf.update_yaw_rate(w.yaw_rate_rps, self.yaw_rate_var);
-                    self.next_yaw_rate += 1;
-                }
-                _ => break,
-            }
-        }
-        dt(&mut self.ekf, &mut self.t_ns, t_ns);
-    }
-}
-
-/// Value of a time series at `t_ns` (linear between samples, held at the ends); None when empty.
-fn series_at<T>(
-    items: &[T],
-    t_ns: i64,
-    stamp: impl Fn(&T) -> i64,
-    value: impl Fn(&T) -> f64,
-) -> Option<f64> {
-    let i = items.partition_point(|x| stamp(x) <= t_ns);
-    match (i.checked_sub(1).and_then(|k| items.get(k)), items.get(i)) {
-        (Some(a), Some(b)) => {
-            let (ta, tb) = (stamp(a), stamp(b));
-            let w = if tb > ta {
-                (t_ns - ta) as f64 / (tb - ta) as f64
-            } else {
-                0.0
-            };
-            Some(value(a) + w * (value(b) - value(a)))
-        }
-        (Some(a), None) => Some(value(a)),
-        (None, Some(b)) => Some(value(b)),
-        (None, None) => None,
-    }
-}
-
-/// Fused per-pixel masses of all sources and the per-pixel conflict.
-fn fuse_sources(per_source: &[Vec<Mass>]) -> (Vec<Mass>, Vec<f32>) {
-    let n = per_source.first().map_or(0, Vec::len);
-    let mut fused = Vec::with_capacity(n);
-    let mut conflict = Vec::with_capacity(n);
-    let mut buf = Vec::with_capacity(per_source.len());
-    for i in 0..n {
-        buf.clear();
-        buf.extend(per_source.iter().map(|m| m[i]));
-        let (m, k) = fusion::fuse_commonality(&buf);
-        fused.push(m);
-        conflict.push(k as f32);
-    }
-    (fused, conflict)
-}
-
 pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let cfg = &ctx.config;
     let shown = args.recording.display().to_string();
@@ -187,21 +96,9 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             "{shown}: no speed messages (CAN or TwistStamped): the mapper's odometry needs them"
         );
     }
-    let lidar_in_base = inputs.extrinsics.lidar_in_base;
-    let lidar_xy = [lidar_in_base.t[0], lidar_in_base.t[1]];
     let mcfg = &cfg.mapper;
     let spec = mcfg.spec();
-    let mut mapper = Mapper::new(mcfg);
-    let mut odo = Odometry {
-        ekf: CtrvEkf::new(&mcfg.odometry),
-        speeds: &inputs.speeds,
-        yaw_rates: &inputs.yaw_rates,
-        next_speed: 0,
-        next_yaw_rate: 0,
-        t_ns: None,
-        speed_var: mcfg.odometry.speed_sigma_mps.powi(2),
-        yaw_rate_var: mcfg.odometry.yaw_rate_sigma_rps.powi(2),
-    };
+    let mut mapping = RoadMapping::new(mcfg, &sources, &inputs, cfg.decode.columns);
 
     let grid_dir = args.out.join("roadgrid");
     let png_dir = args.out.join("png");
@@ -228,11 +125,7 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     };
     let bar = super::progress_bar(None, "roadmap", ctx);
     let mut first_ns: Option<i64> = None;
-    let mut prev_pose: Option<[f64; 3]> = None;
-    let (mut t_masses, mut t_mapper) = (0.0f64, 0.0f64);
     let (mut sum_used, mut sum_conflict) = (0f64, 0f64);
-    let mut img: Option<RangeImage> = None;
-    let mut comp: Vec<[f64; 3]> = Vec::new();
     let mut write_err: Option<anyhow::Error> = None;
 
     let mut on_scan = |scan: Scan| -> Result<(), String> {
@@ -247,76 +140,19 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             return Ok(());
         }
         bar.inc(1);
-        let t = std::time::Instant::now();
-        let img = match img.as_mut() {
-            Some(i) => {
-                i.fill(&scan, cfg.decode.columns);
-                &*i
-            }
-            None => img.insert(RangeImage::from_scan(&scan, cfg.decode.columns)),
-        };
-        let nc = velodyne::CHANNELS.len();
-        let per_source: Vec<Vec<Mass>> = {
-            use rayon::prelude::*;
-            sources
-                .par_iter()
-                .map(|m| m.masses(&img.data, img.rows, img.cols, nc))
-                .collect()
-        };
-        let (fused, _conflict) = fuse_sources(&per_source);
-        // Points to the scan-start LiDAR frame with the CAN speed and yaw rate at mid-scan.
-        let mid = scan.start_ns + (scan.end_ns - scan.start_ns) / 2;
-        let v = series_at(&inputs.speeds, mid, |x| x.stamp_ns, |x| x.speed_mps).unwrap_or(0.0);
-        let w =
-            series_at(&inputs.yaw_rates, mid, |x| x.stamp_ns, |x| x.yaw_rate_rps).unwrap_or(0.0);
-        let sweep_s = scan
-            .rpm
-            .filter(|r| *r > 0.0)
-            .map_or(0.1, |r| 60.0 / r as f64);
-        motion::compensate_scan(
-            Compensation::Ctrv,
-            &scan,
-            sweep_s,
-            v,
-            w,
-            &lidar_in_base,
-            &mut comp,
-        );
-        let points: Vec<GridPoint> = img
-            .cell_point
-            .iter()
-            .enumerate()
-            .filter(|(_, &k)| k != velodyne::NO_POINT)
-            .map(|(c, &k)| {
-                let p = comp[k as usize];
-                GridPoint {
-                    x_m: p[0] as f32,
-                    y_m: p[1] as f32,
-                    z_m: p[2] as f32,
-                    mass: fused[c],
-                }
-            })
-            .collect();
-        t_masses += t.elapsed().as_secs_f64();
-
-        let t = std::time::Instant::now();
-        odo.advance(scan.start_ns);
-        let pose = odo.ekf.pose();
-        let motion = prev_pose.map_or(EgoMotion::default(), |p| ego_motion(p, pose, lidar_xy));
-        prev_pose = Some(pose);
-        let report = mapper.step(&points, motion);
-        t_mapper += t.elapsed().as_secs_f64();
+        let MappedRotation { report, pose } = mapping.step(&scan);
+        let grid = mapping.mapper();
 
         let index = s.mapped;
         let name = format!("{index:06}");
         let file = format!("roadgrid/{name}.npy");
         let res = (|| -> anyhow::Result<()> {
             let path = args.out.join(&file);
-            mapper::write_road_grid_npy(&path, mapper.road_grid())
+            mapper::write_road_grid_npy(&path, grid.road_grid())
                 .with_context(|| format!("cannot write {}", path.display()))?;
             if args.png {
                 let path = png_dir.join(format!("{name}.png"));
-                let img = mapper::road_grid_png(mapper.road_grid(), mapper.cluster_map());
+                let img = mapper::road_grid_png(grid.road_grid(), grid.cluster_map());
                 crate::grid::write_png(&path, &img)
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
@@ -366,8 +202,8 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let n = s.mapped as f64;
     s.mean_points_used = sum_used / n;
     s.mean_conflict = sum_conflict / n;
-    s.ms_per_scan_masses = t_masses * 1e3 / n;
-    s.ms_per_scan_mapper = t_mapper * 1e3 / n;
+    s.ms_per_scan_masses = mapping.seconds_masses * 1e3 / n;
+    s.ms_per_scan_mapper = mapping.seconds_mapper * 1e3 / n;
     dataset::write_atomic(&args.out.join("objects.jsonl"), |w| {
         w.write_all(&objects_jsonl)
     })?;

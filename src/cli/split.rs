@@ -74,6 +74,7 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             config,
             layout: old.image.clone(),
             maps: old.maps.clone(),
+            durability: crate::dataset::Durability::Fsync,
         },
     )?;
     if ctx.json {

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use super::labelled::{LabelledPoint, LabelledScan};
-use super::write_atomic;
+use super::{write_atomic_with, Durability};
 
 /// SemanticKITTI ids (semantic-kitti.yaml `labels`) used by the export.
 pub const LABEL_UNLABELED: u32 = 0;
@@ -16,7 +16,7 @@ pub const LABEL_OTHER_OBJECT: u32 = 99;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum KittiError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: String,
         source: std::io::Error,
@@ -51,6 +51,15 @@ pub struct KittiFiles {
 /// Write `scan` under `dir` (a SemanticKITTI sequence folder): float32 x, y, z, remission =
 /// intensity / 255 per point; uint32 labels; float32 P(road). All little-endian.
 pub fn write_kitti(dir: &Path, scan: &LabelledScan) -> Result<KittiFiles, KittiError> {
+    write_kitti_with(dir, scan, Durability::Fsync)
+}
+
+/// [`write_kitti`] with the given durability.
+pub fn write_kitti_with(
+    dir: &Path,
+    scan: &LabelledScan,
+    durability: Durability,
+) -> Result<KittiFiles, KittiError> {
     let plain = !scan.name.is_empty()
         && !scan.name.contains(['/', '\\'])
         && scan.name != "."
@@ -89,7 +98,7 @@ pub fn write_kitti(dir: &Path, scan: &LabelledScan) -> Result<KittiFiles, KittiE
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(io)?;
         }
-        write_atomic(path, |w| w.write_all(bytes)).map_err(io)?;
+        write_atomic_with(path, durability, |w| w.write_all(bytes)).map_err(io)?;
     }
     Ok(files)
 }
@@ -127,6 +136,7 @@ pub enum SequenceFiles {
 pub fn write_sequence_files(
     dir: &Path,
     scans: &[SequenceScan],
+    durability: Durability,
 ) -> Result<SequenceFiles, KittiError> {
     let mut order: Vec<&SequenceScan> = scans.iter().collect();
     order.sort_by_cached_key(|s| format!("{}.bin", s.name));
@@ -165,10 +175,12 @@ pub fn write_sequence_files(
     })?;
     for (name, text) in SEQUENCE_FILES.iter().zip([poses, times, calib]) {
         let path = dir.join(name);
-        write_atomic(&path, |w| w.write_all(text.as_bytes())).map_err(|source| KittiError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        write_atomic_with(&path, durability, |w| w.write_all(text.as_bytes())).map_err(
+            |source| KittiError::Io {
+                path: path.display().to_string(),
+                source,
+            },
+        )?;
     }
     Ok(SequenceFiles::Written(
         SEQUENCE_FILES.iter().map(|s| s.to_string()).collect(),
@@ -211,7 +223,7 @@ mod tests {
                 [500_000.0, 5e6, 2.0],
             ),
         ];
-        let files = write_sequence_files(dir.path(), &scans).unwrap();
+        let files = write_sequence_files(dir.path(), &scans, Durability::Fsync).unwrap();
         assert_eq!(
             files,
             SequenceFiles::Written(vec![
@@ -245,7 +257,7 @@ mod tests {
             scan("b", 1, "EPSG:32632", 0.0, [0.0; 3]),
         ];
         assert!(matches!(
-            write_sequence_files(dir.path(), &scans).unwrap(),
+            write_sequence_files(dir.path(), &scans, Durability::Fsync).unwrap(),
             SequenceFiles::MixedCrs(c) if c.len() == 2
         ));
         assert!(!dir.path().join("poses.txt").exists());

@@ -2,6 +2,7 @@
 //! coordinates = `p_map`, ASPRS classes, GPS time, extra bytes `p_road`, `ground`, `ignore`
 //! with their Extra Bytes VLR, and the CRS as an OGC WKT VLR (schemas/dataset.md).
 
+#[cfg(feature = "proj")]
 use std::ffi::{CStr, CString};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -30,7 +31,7 @@ const GPS_LEAP_S: f64 = 18.0;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum LasError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: String,
         source: std::io::Error,
@@ -137,8 +138,24 @@ pub fn extra_bytes_vlr() -> Vlr {
     }
 }
 
+/// OGC WKT 1 (GDAL flavour, what LAS 1.4 readers expect) of a CRS definition.
+///
+/// Default build: without PROJ, by [`crate::geo::builtin_wkt1`] (the EPSG table's WKT for
+/// `EPSG:code`, built from the parameters for the PROJ strings the built-in projections read).
+#[cfg(not(feature = "proj"))]
+pub fn crs_wkt1(crs: &str) -> Result<String, LasError> {
+    crate::geo::builtin_wkt1(crs).map_err(|e| LasError::Crs {
+        crs: crs.to_string(),
+        message: match e {
+            crate::geo::GeoError::UnknownCrs { message, .. } => message,
+            other => other.to_string(),
+        },
+    })
+}
+
 /// OGC WKT 1 (GDAL flavour, what LAS 1.4 readers expect) of a CRS definition, from PROJ.
 /// The `proj` crate 0.27 does not expose `proj_as_wkt`, so this calls PROJ through proj-sys.
+#[cfg(feature = "proj")]
 pub fn crs_wkt1(crs: &str) -> Result<String, LasError> {
     let err = |message: String| LasError::Crs {
         crs: crs.to_string(),
@@ -196,6 +213,15 @@ pub const LAS_SCALE_M: f64 = 0.001;
 /// Write `scans` (one or several, same CRS) to the LAS 1.4 file `path`, atomically. Points
 /// keep their scan order; `point_source_id` = scan index mod 65536, `user_data` = ring.
 pub fn write_las(path: &Path, scans: &[&LabelledScan]) -> Result<LasSummary, LasError> {
+    write_las_with(path, scans, super::Durability::Fsync)
+}
+
+/// [`write_las`] with the given durability.
+pub fn write_las_with(
+    path: &Path,
+    scans: &[&LabelledScan],
+    durability: super::Durability,
+) -> Result<LasSummary, LasError> {
     let shown = path.display().to_string();
     let first = scans.first().ok_or_else(|| LasError::Empty {
         path: shown.clone(),
@@ -300,7 +326,7 @@ pub fn write_las(path: &Path, scans: &[&LabelledScan]) -> Result<LasSummary, Las
         let mut buf = w.into_inner().map_err(lase)?;
         buf.flush().map_err(io)?;
         let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
-        super::sync_file(&file).map_err(io)?;
+        super::sync_file(&file, durability).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)?;
         Ok(LasSummary { points, offset_m })
     })();

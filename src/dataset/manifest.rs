@@ -78,6 +78,42 @@ pub struct FinalizeInputs<'a> {
     pub layout: ImageLayout,
     /// Map file → hash.
     pub maps: BTreeMap<String, String>,
+    /// How the files written are made durable.
+    pub durability: super::Durability,
+}
+
+/// A dataset-level file that could not be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ManifestError {
+    #[error("cannot write {}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("cannot write {}", path.display())]
+    Parquet {
+        path: std::path::PathBuf,
+        #[source]
+        source: ParquetPartError,
+    },
+    #[error("cannot write the SemanticKITTI sequence files")]
+    Kitti(#[source] super::kitti::KittiError),
+    #[error("cannot serialize the manifest")]
+    Json(#[source] serde_json::Error),
+}
+
+/// Why `dataset.parquet` could not be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ParquetPartError {
+    #[error(transparent)]
+    Io(#[from] io::Error),
+    #[error(transparent)]
+    Read(#[from] super::npy::NpyError),
+    #[error(transparent)]
+    Write(#[from] super::parquet::ParquetWriteError),
 }
 
 /// Assign splits and write splits/, dataset.parquet and manifest.json into `dir`.
@@ -86,8 +122,12 @@ pub fn finalize(
     dir: &Path,
     states: &[RecordingState],
     inputs: FinalizeInputs<'_>,
-) -> anyhow::Result<Manifest> {
-    use anyhow::Context;
+) -> Result<Manifest, ManifestError> {
+    let d = inputs.durability;
+    let wio = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ManifestError::Io { path, source }
+    };
     let scans: Vec<&super::store::ScanMeta> = states.iter().flat_map(|s| &s.scans).collect();
     let keys: Vec<(String, f64, f64)> = scans
         .iter()
@@ -103,8 +143,8 @@ pub fn finalize(
             text.push('\n');
         }
         let path = dir.join("splits").join(format!("{}.txt", side.as_str()));
-        super::write_atomic(&path, |w| w.write_all(text.as_bytes()))
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        super::write_atomic_with(&path, d, |w| w.write_all(text.as_bytes()))
+            .map_err(wio(&path))?;
     }
 
     // Train statistics.
@@ -127,12 +167,18 @@ pub fn finalize(
             &scans,
             &sides,
             &inputs.layout,
-            inputs.parquet,
+            super::parquet::ParquetOptions {
+                durability: d,
+                ..inputs.parquet
+            },
         )
-        .with_context(|| format!("cannot write {}", parquet_path.display()))?;
+        .map_err(|source| ManifestError::Parquet {
+            path: parquet_path.clone(),
+            source,
+        })?;
     }
 
-    let kitti_files = write_kitti_sequence(dir, &scans)?;
+    let kitti_files = write_kitti_sequence(dir, &scans, d).map_err(ManifestError::Kitti)?;
 
     let tile = |s: &super::store::ScanMeta| {
         let (x, y) = split::tile_of(s.east_m, s.north_m, inputs.split.tile_m);
@@ -215,10 +261,9 @@ pub fn finalize(
         .chain(kitti_files)
         .collect(),
     };
-    let json = serde_json::to_vec_pretty(&manifest)?;
+    let json = serde_json::to_vec_pretty(&manifest).map_err(ManifestError::Json)?;
     let mpath = dir.join("manifest.json");
-    super::write_atomic(&mpath, |w| w.write_all(&json))
-        .with_context(|| format!("cannot write {}", mpath.display()))?;
+    super::write_atomic_with(&mpath, d, |w| w.write_all(&json)).map_err(wio(&mpath))?;
     Ok(manifest)
 }
 
@@ -227,7 +272,8 @@ pub fn finalize(
 fn write_kitti_sequence(
     dir: &Path,
     scans: &[&super::store::ScanMeta],
-) -> anyhow::Result<Vec<String>> {
+    durability: super::Durability,
+) -> Result<Vec<String>, super::kitti::KittiError> {
     use super::kitti::{write_sequence_files, SequenceFiles, SequenceScan, SEQUENCE_FILES};
     let seq: Vec<SequenceScan> = scans
         .iter()
@@ -254,7 +300,7 @@ fn write_kitti_sequence(
     if seq.is_empty() {
         return Ok(Vec::new());
     }
-    Ok(match write_sequence_files(&kitti, &seq)? {
+    Ok(match write_sequence_files(&kitti, &seq, durability)? {
         SequenceFiles::Written(files) => files.into_iter().map(|f| format!("kitti/{f}")).collect(),
         SequenceFiles::MixedCrs(crss) => {
             log::warn!(
@@ -275,10 +321,10 @@ fn write_parquet(
     sides: &[Side],
     layout: &ImageLayout,
     options: super::parquet::ParquetOptions,
-) -> anyhow::Result<()> {
+) -> Result<(), ParquetPartError> {
     use super::labelled::LabelledScan;
     let tmp = super::temp_path(path);
-    let result = (|| -> anyhow::Result<()> {
+    let result = (|| -> Result<(), ParquetPartError> {
         let mut w = super::parquet::DatasetWriter::with_options(
             &tmp,
             layout.rows,
@@ -295,7 +341,7 @@ fn write_parquet(
             use rayon::prelude::*;
             batch
                 .par_iter()
-                .map(|(s, side)| -> anyhow::Result<_> {
+                .map(|(s, side)| -> Result<_, ParquetPartError> {
                     let img_path = dir.join(image_file(&s.name));
                     let (shape, image) = super::npy::read_npy_f32(&img_path)?;
                     let expected = [layout.rows, layout.cols, layout.channels.len()];
@@ -327,14 +373,14 @@ fn write_parquet(
                         points: Vec::new(),
                     })?)
                 })
-                .collect::<anyhow::Result<Vec<_>>>()
+                .collect::<Result<Vec<_>, ParquetPartError>>()
         };
         let mut groups = rows.chunks(group);
         let mut ready = groups.next().map(read_group).transpose()?;
         while let Some(batches) = ready.take() {
             let next = groups.next();
             let (written, read) = rayon::join(
-                || -> anyhow::Result<()> {
+                || -> Result<(), ParquetPartError> {
                     for b in batches {
                         w.write_batch(b)?;
                     }

@@ -1,6 +1,7 @@
 //! Output writers. Every file is written to a temporary name beside its target, synced, then
 //! renamed, so an interrupted run never leaves a half-written output under the final name.
 
+pub mod fanout;
 pub mod kitti;
 pub mod labelled;
 pub mod las;
@@ -53,57 +54,49 @@ pub mod writers_config;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
-/// When set, [`write_atomic`] renames without its per-file fsync: `labeler run` writes
-/// thousands of files into a staging folder that is synced once ([`sync_tree`]) before it is
-/// swapped in, and a per-file fsync (about 4 ms for a 2 MB image here) dominated the run.
-static DEFER_SYNC: AtomicBool = AtomicBool::new(false);
-
-/// Turn deferred syncing on or off (see [`DEFER_SYNC`]); the caller must [`sync_tree`] the
-/// folder it wrote before relying on its files.
-pub fn defer_sync(on: bool) {
-    DEFER_SYNC.store(on, Ordering::SeqCst);
+/// How a written file is made durable. `labeler run` writes thousands of files into a staging
+/// folder that is synced once ([`sync_tree`]) before it is swapped in; a per-file fsync (a few
+/// ms for a 2 MB image) would dominate the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Durability {
+    /// fsync each file before it is renamed into place.
+    #[default]
+    Fsync,
+    /// Only start each file's writeback; the caller must [`sync_tree`] the folder it wrote
+    /// before relying on its files.
+    Deferred,
 }
 
 /// Make a just-written file durable: fsync it, or when syncing is deferred only start its
-/// writeback (Linux `sync_file_range`, which does not wait), so the disk works while the run
-/// computes and the final [`sync_tree`] has little left to wait for.
-pub fn sync_file(file: &File) -> io::Result<()> {
-    if !DEFER_SYNC.load(Ordering::SeqCst) {
-        return file.sync_all();
+/// writeback, so the disk works while the run computes and the final [`sync_tree`] has little
+/// left to wait for.
+pub fn sync_file(file: &File, durability: Durability) -> io::Result<()> {
+    match durability {
+        Durability::Fsync => file.sync_all(),
+        Durability::Deferred => {
+            crate::platform::start_writeback(file);
+            Ok(())
+        }
     }
-    start_writeback(file);
-    Ok(())
 }
 
 /// Start writing back what is written of a file still being written, when syncing is deferred
 /// (a no-op otherwise: the file is fsynced when closed). For large files such as
 /// `dataset.parquet`, whose pages would otherwise all wait for the final [`sync_tree`].
-pub fn start_writeback(file: &File) {
-    if !DEFER_SYNC.load(Ordering::SeqCst) {
-        return;
-    }
-    #[cfg(target_os = "linux")]
-    {
-        use std::os::fd::AsRawFd;
-        // SAFETY: a valid open descriptor; the call reads no memory of ours. A failure only
-        // means the writeback starts later: sync_tree still makes the file durable.
-        unsafe { libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
+pub fn start_writeback(file: &File, durability: Durability) {
+    if durability == Durability::Deferred {
+        crate::platform::start_writeback(file);
     }
 }
 
 /// Flush everything written to the filesystem holding `dir` (Linux `syncfs`), then the folder
 /// entry itself.
 pub fn sync_tree(dir: &Path) -> io::Result<()> {
-    use std::os::fd::AsRawFd;
     let d = File::open(dir)?;
-    // SAFETY: syncfs takes a valid open descriptor and touches no memory of ours.
-    if unsafe { libc::syncfs(d.as_raw_fd()) } != 0 {
-        return Err(io::Error::last_os_error());
-    }
+    crate::platform::sync_filesystem(&d)?;
     d.sync_all()
 }
 
@@ -134,9 +127,7 @@ impl PeriodicFlush {
                         return;
                     }
                     drop(guard);
-                    use std::os::fd::AsRawFd;
-                    // SAFETY: a valid open descriptor; the call reads no memory of ours.
-                    unsafe { libc::syncfs(d.as_raw_fd()) };
+                    let _ = crate::platform::sync_filesystem(&d);
                 })
                 .ok()
         });
@@ -158,9 +149,16 @@ impl Drop for PeriodicFlush {
 }
 
 /// Write `path` atomically: `f` fills a buffered writer on a temporary file in the same folder,
-/// which is fsynced (unless deferred, see [`defer_sync`]) and renamed over `path` only when `f`
-/// succeeded.
+/// which is fsynced and renamed over `path` only when `f` succeeded.
 pub fn write_atomic<F>(path: &Path, f: F) -> io::Result<()>
+where
+    F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+{
+    write_atomic_with(path, Durability::Fsync, f)
+}
+
+/// [`write_atomic`] with the given durability.
+pub fn write_atomic_with<F>(path: &Path, durability: Durability, f: F) -> io::Result<()>
 where
     F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
 {
@@ -174,7 +172,7 @@ where
         f(&mut w)?;
         w.flush()?;
         let file = w.into_inner().map_err(|e| e.into_error())?;
-        sync_file(&file)?;
+        sync_file(&file, durability)?;
         std::fs::rename(&tmp, path)
     })();
     if result.is_err() {

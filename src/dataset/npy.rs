@@ -6,7 +6,7 @@ use std::path::Path;
 use ndarray::ArrayViewD;
 use ndarray_npy::WriteNpyExt;
 
-use super::write_atomic;
+use super::{write_atomic_with, Durability};
 
 fn to_io(e: impl std::fmt::Display) -> io::Error {
     io::Error::other(e.to_string())
@@ -14,20 +14,40 @@ fn to_io(e: impl std::fmt::Display) -> io::Error {
 
 /// Write `data` (row-major, `shape`) as a float32 array.
 pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> io::Result<()> {
+    write_f32_with(path, shape, data, Durability::Fsync)
+}
+
+/// [`write_f32`] with the given durability.
+pub fn write_f32_with(
+    path: &Path,
+    shape: &[usize],
+    data: &[f32],
+    durability: Durability,
+) -> io::Result<()> {
     let view = ArrayViewD::from_shape(shape, data).map_err(to_io)?;
-    write_atomic(path, |w| view.write_npy(w).map_err(to_io))
+    write_atomic_with(path, durability, |w| view.write_npy(w).map_err(to_io))
 }
 
 /// Write `data` (row-major, `shape`) as a uint8 array.
 pub fn write_u8(path: &Path, shape: &[usize], data: &[u8]) -> io::Result<()> {
+    write_u8_with(path, shape, data, Durability::Fsync)
+}
+
+/// [`write_u8`] with the given durability.
+pub fn write_u8_with(
+    path: &Path,
+    shape: &[usize],
+    data: &[u8],
+    durability: Durability,
+) -> io::Result<()> {
     let view = ArrayViewD::from_shape(shape, data).map_err(to_io)?;
-    write_atomic(path, |w| view.write_npy(w).map_err(to_io))
+    write_atomic_with(path, durability, |w| view.write_npy(w).map_err(to_io))
 }
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum NpyError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: String,
         source: std::io::Error,

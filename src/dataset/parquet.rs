@@ -36,7 +36,7 @@ use super::temp_path;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ParquetWriteError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: String,
         source: std::io::Error,
@@ -67,6 +67,8 @@ pub struct ParquetOptions {
     pub row_group_scans: usize,
     /// zstd level, 1–22.
     pub zstd_level: i32,
+    /// How the file is made durable.
+    pub durability: super::Durability,
 }
 
 impl Default for ParquetOptions {
@@ -74,6 +76,7 @@ impl Default for ParquetOptions {
         ParquetOptions {
             row_group_scans: 8,
             zstd_level: 1,
+            durability: super::Durability::Fsync,
         }
     }
 }
@@ -118,6 +121,7 @@ pub struct DatasetWriter {
     cols: usize,
     channels: Vec<String>,
     scans: u64,
+    durability: super::Durability,
     /// Definition and repetition levels of one image plane (all present; a new list at the
     /// first value), shared by every image column: see [`encode_plane_column`].
     plane_levels: Arc<PlaneLevels>,
@@ -261,6 +265,7 @@ impl DatasetWriter {
             channels: channels.to_vec(),
             scans: 0,
             plane_levels,
+            durability: options.durability,
         })
     }
 
@@ -350,7 +355,7 @@ impl DatasetWriter {
             }
         }
         rg.close().map_err(pe)?;
-        super::start_writeback(w.inner().get_ref());
+        super::start_writeback(w.inner().get_ref(), self.durability);
         self.row_groups += 1;
         self.pending.clear();
         Ok(())
@@ -389,7 +394,7 @@ impl DatasetWriter {
         })?;
         buf.flush().map_err(io)?;
         let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
-        super::sync_file(&file).map_err(io)?;
+        super::sync_file(&file, self.durability).map_err(io)?;
         std::fs::rename(&self.tmp, &self.path).map_err(io)
     }
 }

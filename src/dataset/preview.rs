@@ -7,7 +7,7 @@ use std::path::Path;
 use image::{ImageEncoder, RgbImage};
 
 use super::labelled::LabelledScan;
-use super::write_atomic;
+use super::{write_atomic_with, Durability};
 
 /// Panels, top to bottom.
 pub const PANELS: [&str; 5] = ["range_m", "intensity", "p_road", "ground", "ignore"];
@@ -44,7 +44,7 @@ pub enum PreviewError {
         width: usize,
         height: usize,
     },
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: String,
         source: std::io::Error,
@@ -193,6 +193,16 @@ pub fn write_preview(
     scan: &LabelledScan,
     opt: PreviewOptions,
 ) -> Result<(u32, u32), PreviewError> {
+    write_preview_with(path, scan, opt, Durability::Fsync)
+}
+
+/// [`write_preview`] with the given durability.
+pub fn write_preview_with(
+    path: &Path,
+    scan: &LabelledScan,
+    opt: PreviewOptions,
+    durability: Durability,
+) -> Result<(u32, u32), PreviewError> {
     let img = render_preview(scan, opt)?;
     let io = |source| PreviewError::Io {
         path: path.display().to_string(),
@@ -213,7 +223,7 @@ pub fn write_preview(
         image::ExtendedColorType::Rgb8,
     )
     .map_err(|e| io(std::io::Error::other(e.to_string())))?;
-    write_atomic(path, |w| w.write_all(&png)).map_err(io)?;
+    write_atomic_with(path, durability, |w| w.write_all(&png)).map_err(io)?;
     Ok((img.width(), img.height()))
 }
 

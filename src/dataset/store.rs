@@ -169,7 +169,8 @@ impl Store {
     pub fn save(&self, state: &RecordingState) -> io::Result<()> {
         let path = state_path(&self.staging_dir, &state.recording);
         let json = serde_json::to_vec_pretty(state).map_err(io::Error::other)?;
-        super::write_atomic(&path, |w| w.write_all(&json))
+        // The staging folder is synced as a whole at commit.
+        super::write_atomic_with(&path, super::Durability::Deferred, |w| w.write_all(&json))
     }
 
     /// Remove staged state files of recordings not in `keep` (inputs that disappeared).
@@ -243,9 +244,7 @@ pub fn hash_path(path: &Path) -> io::Result<String> {
         let len = f.metadata()?.len();
         h.update(&len.to_le_bytes());
         if len > 0 {
-            // SAFETY: read-only map of an input file; a concurrent writer would change the
-            // hash, which only forces a relabel.
-            let map = unsafe { memmap2::Mmap::map(&f)? };
+            let map = crate::platform::map_readonly(&f)?;
             // Blocks hashed in parallel, then their digests in order: a recording is hashed
             // on every core instead of one (the run waits for it before anything else).
             use rayon::prelude::*;

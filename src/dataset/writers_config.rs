@@ -65,6 +65,7 @@ impl WritersConfig {
         ParquetOptions {
             row_group_scans: self.row_group_scans,
             zstd_level: self.zstd_level,
+            ..Default::default()
         }
     }
 

@@ -24,7 +24,7 @@ use super::mass::{m_lr, Mass};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum GlrError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: String,
         source: std::io::Error,

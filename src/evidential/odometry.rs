@@ -5,7 +5,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::mapper::EgoMotion;
+
+/// Pose of the new sensor frame expressed in the previous one (what the grid must be moved by):
+/// a point q in the new frame is R(dyaw)·q + (dx, dy) in the previous one.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EgoMotion {
+    pub dx_m: f64,
+    pub dy_m: f64,
+    pub dyaw_rad: f64,
+}
 
 /// `[mapper.odometry]` section: process and measurement noise of the CAN odometry.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

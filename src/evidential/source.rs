@@ -10,7 +10,7 @@ use super::mass::Mass;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum EvidentialError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Read {
         path: String,
         source: std::io::Error,

@@ -8,6 +8,8 @@
 //! edge (largest y); cell (r, c) has its centre at
 //! x = L/2 − (r + ½)·res, y = W/2 − (c + ½)·res. See schemas/grid.md.
 
+pub mod morphology;
+
 use std::io;
 use std::path::Path;
 
@@ -215,7 +217,17 @@ pub fn to_rgb(spec: &GridSpec, grid: &[u8]) -> image::RgbImage {
 
 /// Write the grid as `.npy` (uint8, shape rows × cols).
 pub fn write_npy(path: &Path, spec: &GridSpec, grid: &[u8]) -> io::Result<()> {
-    crate::dataset::npy::write_u8(path, &[spec.rows, spec.cols], grid)
+    write_npy_with(path, spec, grid, crate::dataset::Durability::Fsync)
+}
+
+/// [`write_npy`] with the given durability.
+pub fn write_npy_with(
+    path: &Path,
+    spec: &GridSpec,
+    grid: &[u8],
+    durability: crate::dataset::Durability,
+) -> io::Result<()> {
+    crate::dataset::npy::write_u8_with(path, &[spec.rows, spec.cols], grid, durability)
 }
 
 /// Write an RGB image as PNG, atomically.

@@ -53,7 +53,7 @@ pub enum MapError {
     InvalidGeometry { id: String, problem: String },
     #[error("the map has no drivable road ({features} features, {road} of class road)")]
     NoRoad { features: usize, road: usize },
-    #[error("{id}: {source}")]
+    #[error("{id}")]
     Projection {
         id: String,
         #[source]

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use crate::recording::{CdrError, CdrReader, Recording};
 
-use super::compensate::Iso3;
+use super::iso3::Iso3;
 use super::config::{HeadingSource, MotionConfig, VehicleProfile};
 use super::dbc::{self, CanSignal, Quantity};
 use super::MotionError;
@@ -175,7 +175,7 @@ pub fn read_inputs(
         let m = match item {
             Ok(m) => m,
             Err(e) => {
-                c.skip(format!("recording: {}", short_reason(&e.to_string())));
+                c.skip(format!("recording: {}", short_reason(&crate::error::error_chain(&e))));
                 continue;
             }
         };
@@ -242,7 +242,7 @@ pub fn read_inputs(
             c.skip(format!(
                 "{topic}: malformed {} ({})",
                 m.msg_type,
-                short_reason(&e.to_string())
+                short_reason(&crate::error::error_chain(&e))
             ));
         }
     }

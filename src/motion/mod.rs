@@ -10,9 +10,11 @@ mod compensate;
 mod config;
 mod dbc;
 mod inputs;
+mod iso3;
 mod trajectory;
 
-pub use compensate::{compensate, compensate_scan, lidar_pose_in_map, Iso3};
+pub use compensate::{compensate, compensate_scan, lidar_pose_in_map};
+pub use iso3::Iso3;
 pub use config::{
     default_vehicles, Compensation, HeadingSource, MotionConfig, VehicleProfile, Vehicles,
 };
@@ -28,7 +30,7 @@ pub use trajectory::{Trajectory, VehiclePose};
 pub enum MotionError {
     #[error(transparent)]
     Recording(#[from] crate::recording::RecordingError),
-    #[error("cannot read DBC {path}: {source}")]
+    #[error("cannot read DBC {path}")]
     DbcRead {
         path: String,
         source: std::io::Error,

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use crate::geo::Projector;
 
-use super::compensate::Iso3;
+use super::iso3::Iso3;
 use super::inputs::{Heading, Inputs, Speed, YawRate};
 use super::MotionError;
 

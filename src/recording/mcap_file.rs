@@ -23,9 +23,7 @@ type PacketSpans = BTreeMap<(u64, u16), (i64, i64)>;
 impl McapPart {
     pub(crate) fn open(path: &Path, file: std::fs::File) -> Result<Self, RecordingError> {
         let shown = path.display().to_string();
-        // SAFETY: read-only map; a file changed underneath us by another process is outside
-        // what this tool supports.
-        let map = unsafe { Mmap::map(&file) }.map_err(|source| RecordingError::Io {
+        let map = crate::platform::map_readonly(&file).map_err(|source| RecordingError::Io {
             path: shown.clone(),
             source,
         })?;

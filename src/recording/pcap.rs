@@ -60,9 +60,7 @@ pub(crate) struct PcapPart {
 impl PcapPart {
     pub(crate) fn open(path: &Path, file: std::fs::File, ng: bool) -> Result<Self, RecordingError> {
         let shown = path.display().to_string();
-        // SAFETY: the map is read-only; a recording that another process truncates while we
-        // read it is outside what this tool supports (same contract as every mmap reader).
-        let map = unsafe { Mmap::map(&file) }.map_err(|source| RecordingError::Io {
+        let map = crate::platform::map_readonly(&file).map_err(|source| RecordingError::Io {
             path: shown.clone(),
             source,
         })?;

@@ -17,7 +17,7 @@ use crate::sensor::velodyne::{Point, RETURN_LAST, RETURN_STRONGEST};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum TruthError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Open {
         path: String,
         source: std::io::Error,

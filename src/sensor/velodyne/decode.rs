@@ -2,7 +2,7 @@
 //! calibration, range filter, return flags.
 
 use super::raw::{RawPacket, BLOCKS, BLOCK_LEN, CHANNELS};
-use super::scan::{Point, RETURN_LAST, RETURN_STRONGEST};
+use super::point::{Point, RETURN_LAST, RETURN_STRONGEST};
 use super::{Calibration, Model, ReturnFilter, ReturnMode};
 
 const HOUR_NS: i64 = 3_600_000_000_000;

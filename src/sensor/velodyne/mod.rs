@@ -9,6 +9,7 @@
 
 mod calib;
 mod decode;
+mod point;
 mod range_image;
 pub mod raw;
 mod scan;
@@ -24,9 +25,9 @@ use serde::{Deserialize, Serialize};
 pub use calib::{Calibration, LaserCalibration, VLP32C_LASERS_DEG};
 pub use range_image::{RangeImage, CHANNELS, NO_POINT};
 pub use raw::{packet_info, PacketInfo, RawError, RawPacket};
+pub use point::{Point, RETURN_LAST, RETURN_STRONGEST};
 pub use scan::{
-    ClockSource, Counters, Point, Scan, ScanAssembler, SkipPoints, RETURN_LAST, RETURN_STRONGEST,
-    SKIP_SPAN_MARGIN_NS,
+    ClockSource, Counters, Scan, ScanAssembler, SkipPoints, SKIP_SPAN_MARGIN_NS,
 };
 
 /// Errors of the Velodyne stage above the raw layout. The caller adds file and message index.

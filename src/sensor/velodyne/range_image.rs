@@ -1,6 +1,7 @@
 //! One scan as a rows × columns × channels image (layout in schemas/range_image.md).
 
-use super::scan::{Scan, RETURN_STRONGEST};
+use super::point::RETURN_STRONGEST;
+use super::scan::Scan;
 
 /// Channel order of [`RangeImage::data`].
 pub const CHANNELS: [&str; 9] = [

@@ -1,0 +1,33 @@
+//! The stages chained over recordings, as library calls (nothing here prints; the CLI only
+//! parses arguments, calls one of these and reports):
+//! - [`decode`]: a recording's Velodyne packets into rotations (`inspect`, `decode`), or only
+//!   the rotations a selection wants ([`decode_selected`]);
+//! - [`drive`]: recordings and maps found in folders, one drive opened with the map that
+//!   holds it ([`open_drive`]);
+//! - [`selection`]: which rotations of a drive are labelled ([`SelectionPlan`]);
+//! - [`label`]: one rotation labelled ([`label_scan`]);
+//! - [`run`]: a whole labelling run into a dataset ([`run_dataset`]);
+//! - [`roadmap`]: the evidential road mapper over a drive ([`roadmap::RoadMapping`]).
+
+pub mod decode;
+pub mod drive;
+pub mod label;
+pub mod roadmap;
+pub mod run;
+pub mod selection;
+
+pub use self::decode::{
+    decode_opened, decode_recording, decode_selected, resolve_calibration, DecodeSummary,
+    PipelineError, SelectedSummary, Skip,
+};
+pub use self::drive::{
+    choose_map, find_recordings, load_maps, open_drive, Drive, DriveError, Found, MapFile,
+};
+pub use self::label::{
+    label_scan, labelled_channels, pose_enu_yaw, scan_speed, LabelSetup, LabelledRotation,
+    ScanMotion, LABEL_CHANNELS,
+};
+pub use self::run::{
+    run_dataset, LabelError, NoProgress, RunError, RunPlan, RunProgress, RunReport,
+};
+pub use self::selection::{Decision, SelectionOutcome, SelectionPlan};
