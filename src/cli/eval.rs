@@ -1,26 +1,14 @@
 //! `labeler eval`: label quality of a dataset built from simulated recordings, against the
 //! simulator's per-point truth.
 
-use std::collections::{BTreeMap, VecDeque};
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
-use serde::Serialize;
 
-use crate::pipeline::{load_maps, open_drive, Drive};
 use super::{Ctx, UsageError};
-use crate::config::Config;
-use crate::dataset::manifest::Manifest;
-use crate::dataset::store::RecordingState;
 use crate::error::Outcome;
-use crate::eval::{Binary, ProbMetrics, ProbSummary, Scores};
-use crate::geo::Projector;
-use crate::motion::Compensation;
-use crate::pipeline::{self, LabelSetup, ScanMotion};
-use crate::sensor::velodyne::Scan;
-use crate::sim::truth::{self, TruthPoint};
+use crate::eval::against_truth::{evaluate_against_truth, EvalProgress};
 
 /// Example: `labeler eval out/dataset --truth`
 ///
@@ -49,122 +37,23 @@ pub struct EvalArgs {
     pub maps: PathBuf,
 }
 
-/// σ_b bands of the per-band report, metres (lower bounds).
-const SIGMA_BANDS_M: [f64; 4] = [0.0, 0.2, 0.3, 0.5];
+/// The progress bar of an evaluation.
+struct Bar(std::cell::RefCell<Option<indicatif::ProgressBar>>, Ctx);
 
-#[derive(Debug, Default, Clone, Serialize)]
-struct GroundMetrics {
-    /// Predicted ground vs truth ground (class 0 or 1), valid matched points.
-    all: Binary,
-    /// Recall on the road surface (class 0) only.
-    road_surface: Binary,
-    /// Recall on other ground (class 1) only.
-    other_ground: Binary,
-}
-
-#[derive(Debug, Default, Clone)]
-struct MethodAcc {
-    labels: ProbMetrics,
-    bands: BTreeMap<usize, ProbMetrics>,
-    pos_err_m: Vec<f32>,
-}
-
-#[derive(Debug, Serialize)]
-struct MethodReport {
-    compensation: &'static str,
-    labels: ProbSummary,
-    by_sigma_b: Vec<BandReport>,
-    horizontal_error_m: ErrorStats,
-}
-
-#[derive(Debug, Serialize)]
-struct BandReport {
-    sigma_b_from_m: f64,
-    sigma_b_to_m: Option<f64>,
-    labels: ProbSummary,
-}
-
-#[derive(Debug, Serialize)]
-struct ErrorStats {
-    points: usize,
-    mean: f64,
-    median: f64,
-    p95: f64,
-}
-
-#[derive(Debug, Serialize)]
-struct EvalReport {
-    dataset: String,
-    scans: usize,
-    matched_points: u64,
-    unmatched_points: u64,
-    ground: GroundScores,
-    methods: Vec<MethodReport>,
-}
-
-#[derive(Debug, Serialize)]
-struct GroundScores {
-    all: Scores,
-    road_surface_recall: f64,
-    other_ground_recall: f64,
-    /// Share of true ground points classified as obstacles (the paper assumes none).
-    ground_as_obstacle: f64,
-}
-
-const METHODS: [Compensation; 3] = [Compensation::Paper, Compensation::Ctrv, Compensation::None];
-
-fn band_of(sigma_b_m: f64) -> usize {
-    SIGMA_BANDS_M
-        .iter()
-        .rposition(|&lo| sigma_b_m >= lo)
-        .unwrap_or(0)
-}
-
-fn err_stats(mut v: Vec<f32>) -> ErrorStats {
-    if v.is_empty() {
-        return ErrorStats {
-            points: 0,
-            mean: f64::NAN,
-            median: f64::NAN,
-            p95: f64::NAN,
-        };
+impl EvalProgress for Bar {
+    fn start(&self, scans: u64) {
+        *self.0.borrow_mut() = Some(super::progress_bar(Some(scans), "eval", &self.1));
     }
-    v.sort_by(f32::total_cmp);
-    let n = v.len();
-    ErrorStats {
-        points: n,
-        mean: v.iter().map(|&x| x as f64).sum::<f64>() / n as f64,
-        median: v[n / 2] as f64,
-        p95: v[(n * 95 / 100).min(n - 1)] as f64,
+    fn inc(&self) {
+        if let Some(b) = self.0.borrow().as_ref() {
+            b.inc(1);
+        }
     }
-}
-
-/// Affine map local sim frame → dataset CRS, fitted through PROJ at three points around
-/// `centre` (sub-millimetre over a scan's 100 m for conformal projections).
-fn local_to_crs(local: &Projector, crs: &Projector, centre: [f64; 2]) -> anyhow::Result<[f64; 6]> {
-    let f = |x: f64, y: f64| -> anyhow::Result<(f64, f64)> {
-        let (lat, lon) = local.inverse(x, y)?;
-        Ok(crs.forward(lat, lon)?)
-    };
-    let (x0, y0) = (centre[0], centre[1]);
-    let o = f(x0, y0)?;
-    let ex = f(x0 + 100.0, y0)?;
-    let ey = f(x0, y0 + 100.0)?;
-    // p_crs = o + J·(p_local − centre), expressed as constant + J·p_local.
-    let j = [
-        (ex.0 - o.0) / 100.0,
-        (ey.0 - o.0) / 100.0,
-        (ex.1 - o.1) / 100.0,
-        (ey.1 - o.1) / 100.0,
-    ];
-    Ok([
-        o.0 - j[0] * x0 - j[1] * y0,
-        j[0],
-        j[1],
-        o.1 - j[2] * x0 - j[3] * y0,
-        j[2],
-        j[3],
-    ])
+    fn finish(&self) {
+        if let Some(b) = self.0.borrow_mut().take() {
+            b.finish_and_clear();
+        }
+    }
 }
 
 pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
@@ -175,216 +64,9 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .into());
     }
     let dir = &args.dataset;
-    let mpath = dir.join("manifest.json");
-    let manifest: Manifest = serde_json::from_slice(
-        &std::fs::read(&mpath).with_context(|| format!("cannot read {}", mpath.display()))?,
-    )
-    .with_context(|| format!("{}: unreadable manifest", mpath.display()))?;
-    let cfg: Config = serde_json::from_value(manifest.config.clone())
-        .with_context(|| format!("{}: config", mpath.display()))?;
-    let local = Projector::local(cfg.sim.origin_lat_deg, cfg.sim.origin_lon_deg)?;
-
-    let mut ground = GroundMetrics::default();
-    let mut acc: Vec<MethodAcc> = vec![MethodAcc::default(); METHODS.len()];
-    let (mut matched, mut unmatched, mut scans_done) = (0u64, 0u64, 0usize);
-    let bar = super::progress_bar(Some(manifest.scans as u64), "eval", ctx);
-
-    let (found, _) = crate::pipeline::find_recordings(&args.recordings)?;
-    let maps = load_maps(&args.maps, None, &cfg)?;
-    for r in &manifest.recordings {
-        let sp = dir.join("state").join(format!("{}.json", r.recording));
-        let state: RecordingState = serde_json::from_slice(
-            &std::fs::read(&sp).with_context(|| format!("cannot read {}", sp.display()))?,
-        )?;
-        if state.scans.is_empty() {
-            continue;
-        }
-        let f = found.iter().find(|f| f.id == r.recording).ok_or_else(|| {
-            anyhow::anyhow!(
-                "recording {} not found in {}",
-                r.recording,
-                args.recordings.display()
-            )
-        })?;
-        let truth_path = args
-            .recordings
-            .join(format!("{}.truth_points.parquet", r.recording));
-        let mut truth_stream = truth::PointsByScan::open(&truth_path)
-            .with_context(|| format!("{}: no simulator truth", truth_path.display()))?;
-        let Drive {
-            rec,
-            inputs,
-            projector,
-            road,
-            trajectory,
-            ..
-        } = open_drive(&f.path, &maps, &cfg).with_context(|| f.path.display().to_string())?;
-        let sensor_height_m = inputs.extrinsics.lidar_in_base.t[2] as f32;
-        let mut wanted: Vec<i64> = state.scans.iter().map(|s| s.stamp_ns).collect();
-        wanted.sort_unstable();
-        let mut buffer: VecDeque<Vec<TruthPoint>> = VecDeque::new();
-        let mut truth_done = false;
-        let mut failure: Option<anyhow::Error> = None;
-
-        // Whether a scan's ±0.25 s window meets [a, b]: the first scan stamp at or after
-        // a − 0.25 s is at most b + 0.25 s.
-        let meets = |a: i64, b: i64| {
-            let i = wanted.partition_point(|&s| s < a - 250_000_000);
-            wanted.get(i).is_some_and(|&s| s <= b + 250_000_000)
-        };
-        let mut due = |t: i64| meets(t, t);
-        // Chunks whose packets all lie outside every scan's window need not be read.
-        let never_due = |a: i64, b: i64| cfg.select.skip_chunks && !meets(a, b);
-        let mut on_scan = |scan: Scan| -> Result<(), String> {
-            if wanted.binary_search(&scan.start_ns).is_err() || failure.is_some() {
-                return Ok(());
-            }
-            // Truth rows of this rotation (the simulator's messages may cut elsewhere).
-            while let Some(front) = buffer.front() {
-                if front.last().is_some_and(|p| p.stamp_ns < scan.start_ns) {
-                    buffer.pop_front();
-                } else {
-                    break;
-                }
-            }
-            while !truth_done
-                && buffer
-                    .back()
-                    .and_then(|b| b.last())
-                    .is_none_or(|p| p.stamp_ns <= scan.end_ns)
-            {
-                match truth_stream.next_scan() {
-                    Ok(Some(v)) => buffer.push_back(v),
-                    Ok(None) => truth_done = true,
-                    Err(e) => {
-                        failure = Some(e.into());
-                        return Ok(());
-                    }
-                }
-            }
-            let rows: Vec<TruthPoint> = buffer
-                .iter()
-                .flatten()
-                .filter(|p| p.stamp_ns >= scan.start_ns - 1000 && p.stamp_ns <= scan.end_ns + 1000)
-                .copied()
-                .collect();
-            let m = truth::match_points(&scan.points, &rows);
-            let Some(base) = trajectory.pose_at(scan.start_ns) else {
-                return Ok(());
-            };
-            let affine = match local_to_crs(&local, &projector, truth_centroid(&rows)) {
-                Ok(a) => a,
-                Err(e) => {
-                    failure = Some(e);
-                    return Ok(());
-                }
-            };
-            for (mi, method) in METHODS.iter().enumerate() {
-                let setup = LabelSetup {
-                    ground: &cfg.ground,
-                    label: &cfg.label,
-                    compensation: *method,
-                    road: &road,
-                    extrinsics: &inputs.extrinsics,
-                    columns: cfg.decode.columns,
-                    sensor_height_m,
-                };
-                let motion =
-                    ScanMotion::at_scan(&trajectory, *method, base, scan.start_ns, scan.end_ns);
-                let out = pipeline::label_scan(&setup, &scan, &motion);
-                let band = band_of(out.sigma_b_m);
-                let a = &mut acc[mi];
-                for (k, p) in out.points.iter().enumerate() {
-                    let Some(ti) = m[k] else {
-                        if mi == 0 {
-                            unmatched += 1;
-                        }
-                        continue;
-                    };
-                    let t = &rows[ti as usize];
-                    let truth_ground = t.class <= 1;
-                    if mi == 0 {
-                        matched += 1;
-                        ground.all.add(p.ground, truth_ground);
-                        if t.class == 0 {
-                            ground.road_surface.add(p.ground, true);
-                        } else if t.class == 1 {
-                            ground.other_ground.add(p.ground, true);
-                        }
-                    }
-                    let (tx, ty) = (t.x_m as f64, t.y_m as f64);
-                    let te = affine[0] + affine[1] * tx + affine[2] * ty;
-                    let tn = affine[3] + affine[4] * tx + affine[5] * ty;
-                    if truth_ground {
-                        let de = p.p_map[0] - te;
-                        let dn = p.p_map[1] - tn;
-                        a.pos_err_m.push((de * de + dn * dn).sqrt() as f32);
-                    }
-                    if p.ignore {
-                        continue;
-                    }
-                    let y = t.on_map_road && t.class != 2;
-                    let pr = p.p_road as f64;
-                    let hard = p.ground && pr >= 0.5;
-                    a.labels.add(pr, hard, y);
-                    a.bands.entry(band).or_default().add(pr, hard, y);
-                }
-            }
-            scans_done += 1;
-            bar.inc(1);
-            Ok(())
-        };
-        pipeline::decode_selected(
-            &rec,
-            None,
-            &cfg.decode,
-            &mut due,
-            Some(&never_due),
-            &Default::default(),
-            &mut on_scan,
-        )?;
-        if let Some(e) = failure {
-            return Err(e);
-        }
-    }
-    bar.finish_and_clear();
-
-    let g = ground.all.scores();
-    let truth_ground = ground.all.tp + ground.all.fn_;
-    let report = EvalReport {
-        dataset: dir.display().to_string(),
-        scans: scans_done,
-        matched_points: matched,
-        unmatched_points: unmatched,
-        ground: GroundScores {
-            all: g,
-            road_surface_recall: ground.road_surface.scores().recall,
-            other_ground_recall: ground.other_ground.scores().recall,
-            ground_as_obstacle: if truth_ground > 0 {
-                ground.all.fn_ as f64 / truth_ground as f64
-            } else {
-                f64::NAN
-            },
-        },
-        methods: METHODS
-            .iter()
-            .zip(acc)
-            .map(|(m, a)| MethodReport {
-                compensation: m.as_str(),
-                labels: a.labels.summary(),
-                by_sigma_b: a
-                    .bands
-                    .iter()
-                    .map(|(b, pm)| BandReport {
-                        sigma_b_from_m: SIGMA_BANDS_M[*b],
-                        sigma_b_to_m: SIGMA_BANDS_M.get(b + 1).copied(),
-                        labels: pm.summary(),
-                    })
-                    .collect(),
-                horizontal_error_m: err_stats(a.pos_err_m),
-            })
-            .collect(),
-    };
+    let bar = Bar(std::cell::RefCell::new(None), ctx.clone());
+    let report = evaluate_against_truth(dir, &args.recordings, &args.maps, &bar)?;
+    let g = report.ground.all;
     let json = serde_json::to_vec_pretty(&report)?;
     crate::dataset::write_atomic(&dir.join("eval.json"), |w| w.write_all(&json))?;
     if ctx.json {
@@ -444,17 +126,4 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         }
     }
     Ok(Outcome::Ok)
-}
-
-/// Rough local-frame position of the scan (truth points' centroid): only the centre of the
-/// affine fit, so any point near the scan does.
-fn truth_centroid(rows: &[TruthPoint]) -> [f64; 2] {
-    if rows.is_empty() {
-        return [0.0, 0.0];
-    }
-    let n = rows.len() as f64;
-    [
-        rows.iter().map(|p| p.x_m as f64).sum::<f64>() / n,
-        rows.iter().map(|p| p.y_m as f64).sum::<f64>() / n,
-    ]
 }

@@ -209,8 +209,8 @@ pub fn write_preview_with(
         source,
     };
     let mut png = Vec::new();
-    // Paeth with the fast deflater: on 60 previews of the 10-minute drive, 127 KB in 1.00 ms
-    // each against Sub's 257 KB in 1.41 ms (the doubled rows predict from the row above).
+    // Paeth with the fast deflater: the doubled rows predict exactly from the row above, which
+    // Sub cannot use (about half the bytes, and less deflate work).
     image::codecs::png::PngEncoder::new_with_quality(
         &mut png,
         image::codecs::png::CompressionType::Fast,

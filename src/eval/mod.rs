@@ -1,6 +1,8 @@
 //! Label and detection quality against truth: binary counts (precision, recall, F1, IoU),
 //! Brier score and expected calibration error of probabilities.
 
+pub mod against_truth;
+
 use serde::Serialize;
 
 /// Confusion counts of a binary decision.

@@ -5,10 +5,13 @@ use std::fs::File;
 use std::ops::Range;
 use std::path::Path;
 
-use arrow::array::{Array, AsArray};
-use arrow::compute::cast;
-use arrow::datatypes::{DataType, Float32Type, Float64Type, Int64Type, UInt32Type, UInt8Type};
-use arrow::record_batch::RecordBatch;
+use arrow_array::types::{
+    Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt16Type, UInt32Type,
+    UInt64Type, UInt8Type,
+};
+use arrow_array::cast::AsArray;
+use arrow_array::{Array, ArrowPrimitiveType, PrimitiveArray, RecordBatch};
+use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 
 use super::output::SCAN_FLOAT_COLUMNS;
@@ -126,20 +129,60 @@ fn open(path: &Path) -> Result<ParquetRecordBatchReader, TruthError> {
         })
 }
 
-/// Column `name` of `b` cast to `T`'s type (the writer's types, or any that casts losslessly
-/// enough for truth: e.g. a file re-written by pandas with wider ints).
-fn col<T: arrow::datatypes::ArrowPrimitiveType>(
+/// Column `name` of `b` as `T`'s type: the writer's types, or any numeric type whose values
+/// convert into `T` without overflow (e.g. a file re-written by pandas with wider ints).
+fn col<T>(
     b: &RecordBatch,
     name: &'static str,
     err: &dyn Fn(&'static str, &'static str) -> TruthError,
     expected: &'static str,
-) -> Result<arrow::array::PrimitiveArray<T>, TruthError> {
+) -> Result<PrimitiveArray<T>, TruthError>
+where
+    T: ArrowPrimitiveType,
+    T::Native: num_traits::NumCast,
+{
     let c = b.column_by_name(name).ok_or_else(|| err(name, expected))?;
-    let c = cast(c, &T::DATA_TYPE).map_err(|_| err(name, expected))?;
     if c.null_count() > 0 {
         return Err(err(name, expected));
     }
-    Ok(c.as_primitive::<T>().clone())
+    column_as::<T>(c.as_ref()).ok_or_else(|| err(name, expected))
+}
+
+/// A numeric Arrow array converted value by value into `T` (None: not numeric, or a value
+/// that does not fit). Nulls read as 0; callers that care check `null_count` first.
+pub fn column_as<T>(c: &dyn Array) -> Option<PrimitiveArray<T>>
+where
+    T: ArrowPrimitiveType,
+    T::Native: num_traits::NumCast,
+{
+    fn conv<S, T>(c: &dyn Array) -> Option<PrimitiveArray<T>>
+    where
+        S: ArrowPrimitiveType,
+        S::Native: num_traits::NumCast,
+        T: ArrowPrimitiveType,
+        T::Native: num_traits::NumCast,
+    {
+        let v: Option<Vec<T::Native>> = c
+            .as_primitive::<S>()
+            .values()
+            .iter()
+            .map(|&x| num_traits::cast::<S::Native, T::Native>(x))
+            .collect();
+        v.map(PrimitiveArray::<T>::from_iter_values)
+    }
+    match c.data_type() {
+        DataType::Int8 => conv::<Int8Type, T>(c),
+        DataType::Int16 => conv::<Int16Type, T>(c),
+        DataType::Int32 => conv::<Int32Type, T>(c),
+        DataType::Int64 => conv::<Int64Type, T>(c),
+        DataType::UInt8 => conv::<UInt8Type, T>(c),
+        DataType::UInt16 => conv::<UInt16Type, T>(c),
+        DataType::UInt32 => conv::<UInt32Type, T>(c),
+        DataType::UInt64 => conv::<UInt64Type, T>(c),
+        DataType::Float32 => conv::<Float32Type, T>(c),
+        DataType::Float64 => conv::<Float64Type, T>(c),
+        _ => None,
+    }
 }
 
 /// Streaming reader of `*.truth_points.parquet`: yields the rows of one rotation at a time
