@@ -1,5 +1,5 @@
 //! Recording input throughput: packets streamed per second from MCAP (zstd), db3 and pcap.
-//! Real captures from ../shared/data/real when present, plus a generated 100-scan bag, also
+//! Real captures from the real-data folder ($LABELER_REAL_DATA) when present, plus a generated 100-scan bag, also
 //! read as `labeler run` reads an indexed MCAP: the inputs pass over every chunk, then the
 //! Velodyne pass chunk by chunk (skipping nothing here).
 
@@ -9,10 +9,14 @@ use std::path::{Path, PathBuf};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use labeler::recording::{self, SCAN_TYPE};
 
-#[path = "../tests/recording_support/mod.rs"]
+#[path = "../tests/common/recording.rs"]
 mod common;
 
+/// `$LABELER_REAL_DATA/velodyne/<name>`, else under `shared/data/real` above the crate.
 fn real(name: &str) -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("LABELER_REAL_DATA") {
+        return Some(PathBuf::from(d).join("velodyne").join(name)).filter(|p| p.exists());
+    }
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .ancestors()
         .skip(1)
@@ -70,7 +74,7 @@ fn bench(c: &mut Criterion) {
     ] {
         match real(file) {
             Some(p) => cases.push((name, p, n)),
-            None => eprintln!("skipped {name}: {file} not found under ../shared/data/real"),
+            None => eprintln!("skipped {name}: {file} not found (set LABELER_REAL_DATA)"),
         }
     }
     g.throughput(Throughput::Elements(15_100));

@@ -3,65 +3,30 @@
 //! on the val split above each single variant), masses from `classify predict` and
 //! `load_source`, the plausibility identity of the fusion, and the model JSON round trip.
 
-use std::path::Path;
-
-use assert_cmd::Command;
 use labeler::dataset::npy::read_npy_f32;
 use labeler::evidential::features::{self, FeatureSet};
 use labeler::evidential::glr::GlrModel;
 use labeler::evidential::{fuse_pairwise, load_source};
-use serde_json::Value;
 
-fn labeler(dir: &Path) -> Command {
-    let mut c = Command::cargo_bin("labeler").unwrap();
-    c.current_dir(dir);
-    c
-}
-
-fn ok_json(c: &mut Command) -> Value {
-    let out = c.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().last().unwrap_or_default();
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
+use crate::common::{labeler_in, ok_json, simulate};
 
 #[test]
 fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    labeler(dir)
-        .args([
-            "simulate",
-            "--town",
-            "roundabout",
-            "--seed",
-            "7",
-            "--duration",
-            "15s",
-            "--out",
-            "recordings",
-            "--maps",
-            "maps",
-        ])
-        .assert()
-        .success();
+    simulate(dir, "7", "15s", &[]);
     // Previews and grids are not needed here; ./labeler.toml is the config a run picks up.
     std::fs::write(
         dir.join("labeler.toml"),
         "[dataset]\npreviews = false\ngrids = false\n",
     )
     .unwrap();
-    let run = ok_json(labeler(dir).args(["--json", "run", "--every", "3m"]));
+    let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "3m"]));
     let scans = run["scans"].as_u64().unwrap();
     assert!(scans >= 15, "{run}");
     // Small tiles so a 15 s drive has validation scans from several places, spatially apart
     // from training; a single tile is one spot and says little about a classifier.
-    let split = ok_json(labeler(dir).args([
+    let split = ok_json(labeler_in(dir).args([
         "--json",
         "split",
         "out/dataset",
@@ -75,7 +40,7 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
 
     let mut single_f1 = Vec::new();
     for set in FeatureSet::ALL {
-        let s = ok_json(labeler(dir).args([
+        let s = ok_json(labeler_in(dir).args([
             "--json",
             "classify",
             "train",
@@ -101,7 +66,7 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     }
 
     let models = "cartesian.json,spherical.json,intensity.json";
-    let e = ok_json(labeler(dir).args([
+    let e = ok_json(labeler_in(dir).args([
         "--json",
         "classify",
         "eval",
@@ -206,7 +171,7 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     assert_eq!(masses[0][invalid], labeler::evidential::Mass::VACUOUS);
 
     // `classify predict`: the file's fused channels are the fusion of its per-model channels.
-    ok_json(labeler(dir).args([
+    ok_json(labeler_in(dir).args([
         "--json",
         "classify",
         "predict",

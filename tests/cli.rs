@@ -1,10 +1,6 @@
 //! Process-level tests: exit codes and the shape of outputs.
 
-use assert_cmd::Command;
-
-fn labeler() -> Command {
-    Command::cargo_bin("labeler").unwrap()
-}
+use crate::common::labeler;
 
 #[test]
 fn help_exits_zero_and_lists_subcommands() {

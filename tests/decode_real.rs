@@ -1,6 +1,6 @@
 //! End to end on real captures: recording input → decoder → scans, against the reference
 //! decode of another driver (tier4/nebula) and the facts of the pcap samples.
-//! Skipped with a printed reason when ../shared/data/real is absent.
+//! Skipped with a printed reason when the real-data folder (`common::real`) is absent.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -10,8 +10,7 @@ use labeler::pipeline::{decode_recording, DecodeSummary};
 use labeler::recording::RecordingConfig;
 use labeler::sensor::velodyne::{DecodeConfig, Scan};
 
-mod common;
-use common::real;
+use crate::common::real;
 
 fn decode_all(path: &Path, config: &DecodeConfig) -> (DecodeSummary, Vec<Scan>) {
     let mut scans = Vec::new();

@@ -5,22 +5,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use assert_cmd::Command;
 use labeler::dataset::npy::{read_npy_u8, write_f32};
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
 
-fn labeler(dir: &Path) -> Command {
-    let mut c = Command::cargo_bin("labeler").unwrap();
-    c.current_dir(dir);
-    c
-}
-
-fn json_of(out: &[u8]) -> Value {
-    let text = String::from_utf8_lossy(out);
-    let line = text.lines().last().unwrap_or_default();
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
+use crate::common::{json_of, labeler_in, simulate};
 
 /// One truth grid as `labeler grids` wrote it.
 struct Truth {
@@ -48,23 +37,8 @@ fn drive() -> &'static Drive {
             "[grid]\nlength_m = 40.0\nwidth_m = 30.0\nresolution_m = 0.4\n",
         )
         .unwrap();
-        labeler(&dir)
-            .args([
-                "simulate",
-                "--town",
-                "roundabout",
-                "--seed",
-                "5",
-                "--duration",
-                "1s",
-                "--out",
-                "recordings",
-                "--maps",
-                "maps",
-            ])
-            .assert()
-            .success();
-        labeler(&dir)
+        simulate(&dir, "5", "1s", &[]);
+        labeler_in(&dir)
             .args([
                 "grids",
                 "recordings/roundabout_s5.mcap",
@@ -163,7 +137,7 @@ struct Run {
 }
 
 fn eval(dir: &Path, roadmap: &str, extra: &[&str]) -> Run {
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args(["--json", "eval-grids", roadmap, "--truth", "truth"])
         .args(extra)
         .output()
@@ -324,7 +298,7 @@ fn errors_name_files_and_shapes_and_unmatched_scans_are_counted() {
         dir
     };
     let run = |name: &str| {
-        labeler(&d.dir)
+        labeler_in(&d.dir)
             .args(["eval-grids", &format!("errors/{name}"), "--truth", "truth"])
             .output()
             .unwrap()
@@ -391,7 +365,7 @@ fn errors_name_files_and_shapes_and_unmatched_scans_are_counted() {
     let mut csv = std::fs::read_to_string(dir.join("roadmap.csv")).unwrap();
     csv.push_str("2,1,0,0,0,0,0,roadgrid/000001.npy\n");
     std::fs::write(dir.join("roadmap.csv"), csv).unwrap();
-    let out = labeler(&d.dir)
+    let out = labeler_in(&d.dir)
         .args([
             "--json",
             "eval-grids",

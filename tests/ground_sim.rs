@@ -4,13 +4,14 @@
 
 use std::io::Cursor;
 
-use assert_cmd::Command;
 use labeler::ground::{segment_scan, GroundConfig};
 use labeler::pipeline::decode_recording;
 use labeler::recording::RecordingConfig;
 use labeler::sensor::velodyne::{DecodeConfig, RangeImage, Scan};
 use labeler::sim::truth::{self, CLASS_OBSTACLE, CLASS_OTHER_GROUND, CLASS_ROAD};
 use labeler::sim::{self, SimConfig};
+
+use crate::common::labeler;
 
 struct Drive {
     dir: tempfile::TempDir,
@@ -226,10 +227,6 @@ fn evaluate(d: &Drive, cfg: &GroundConfig) -> Metrics {
         precision,
         recall_road,
     }
-}
-
-fn labeler() -> Command {
-    Command::cargo_bin("labeler").unwrap()
 }
 
 /// A closed-form scene as a 64-beam spinning sensor at 1.73 m (KITTI's height) would see it:

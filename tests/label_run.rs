@@ -1,43 +1,9 @@
 //! End to end on simulated drives: `labeler run`, incremental reruns, `split`, `grids` and
 //! `eval --truth` against the simulator's per-point truth (issue 5's acceptance checks).
 
-use std::path::Path;
-
-mod common;
-
-use assert_cmd::Command;
 use serde_json::Value;
 
-fn labeler(dir: &Path) -> Command {
-    let mut c = Command::cargo_bin("labeler").unwrap();
-    c.current_dir(dir);
-    c
-}
-
-fn simulate(dir: &Path, seed: &str, duration: &str, extra: &[&str]) {
-    let mut c = labeler(dir);
-    c.args([
-        "simulate",
-        "--town",
-        "roundabout",
-        "--seed",
-        seed,
-        "--duration",
-        duration,
-        "--out",
-        "recordings",
-        "--maps",
-        "maps",
-    ])
-    .args(extra);
-    c.assert().success();
-}
-
-fn json_of(out: &[u8]) -> Value {
-    let text = String::from_utf8_lossy(out);
-    let line = text.lines().last().unwrap_or_default();
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
+use crate::common::{self, json_of, labeler_in, simulate};
 
 #[test]
 fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
@@ -46,7 +12,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     simulate(dir, "3", "9s", &[]);
 
     // First run: labels one rotation every 10 m.
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args(["--json", "run", "--every", "10m", "--export", "kitti,las"])
         .output()
         .unwrap();
@@ -123,7 +89,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
         .unwrap()
         .modified()
         .unwrap();
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args(["--json", "run", "--every", "10m", "--export", "kitti,las"])
         .output()
         .unwrap();
@@ -138,7 +104,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     );
 
     // Splits change without relabelling.
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args([
             "--json",
             "split",
@@ -162,7 +128,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     assert!(sp["train_tiles"].as_u64().unwrap() >= 1);
 
     // Ground-truth grids along the drive, every 5 m.
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args([
             "--json",
             "grids",
@@ -184,7 +150,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     assert!(dir.join("out/grids/000000.npy").exists());
 
     // Label quality against the simulator truth.
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args(["--json", "eval", "out/dataset", "--truth"])
         .output()
         .unwrap();
@@ -226,7 +192,7 @@ fn ctrv_beats_the_paper_compensation_at_70_kmh_in_curves() {
         "[sim]\nspeed_kmh = 70.0\nlateral_accel_mps2 = 6.0\nlong_accel_mps2 = 4.0\n",
     )
     .unwrap();
-    let mut c = labeler(dir);
+    let mut c = labeler_in(dir);
     c.args(["--config", "fast.toml"]);
     c.args([
         "simulate",
@@ -242,7 +208,7 @@ fn ctrv_beats_the_paper_compensation_at_70_kmh_in_curves() {
         "maps",
     ]);
     c.assert().success();
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args(["--config", "fast.toml", "--json", "run", "--every", "5m"])
         .output()
         .unwrap();
@@ -251,7 +217,7 @@ fn ctrv_beats_the_paper_compensation_at_70_kmh_in_curves() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = labeler(dir)
+    let out = labeler_in(dir)
         .args(["--json", "eval", "out/dataset", "--truth"])
         .output()
         .unwrap();
@@ -389,7 +355,7 @@ fn a_recording_without_gnss_is_named_and_leaves_the_dataset_alone() {
     // Any map will do: the recording has no NavSatFix to place it.
     simulate(dir, "1", "0.2s", &[]);
     std::fs::remove_file(dir.join("recordings/roundabout_s1.mcap")).unwrap();
-    let out = labeler(dir).args(["run"]).output().unwrap();
+    let out = labeler_in(dir).args(["run"]).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

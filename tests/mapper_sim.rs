@@ -5,7 +5,7 @@
 //! Points: the truth echoes (`*.truth_points.parquet`, true hit points in the map frame at their
 //! firing time) expressed in the LiDAR frame at the scan's start (`*.truth_scans.parquet`), i.e.
 //! a perfectly motion-compensated scan; decoding and compensation are tested elsewhere
-//! (tests/sim_decode.rs, tests/motion_sim.rs) and would only add their own errors here. Masses
+//! (tests/sim/decode.rs, tests/motion_sim.rs) and would only add their own errors here. Masses
 //! come from the truth class with 5 % random flips, standing in for the classifier fusion.
 //! EgoMotion from the true base_link poses (the CAN EKF is tested in `evidential::odometry`).
 
@@ -18,9 +18,7 @@ use labeler::sim::truth::{self, CLASS_ROAD};
 use labeler::sim::{self, SimConfig};
 use rand::{Rng, SeedableRng};
 
-#[path = "common/traffic.rs"]
-mod traffic;
-use traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
+use crate::common::traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
 
 const SEED: u64 = 5;
 /// A truth vehicle counts when it has at least this many projected points in the scan.

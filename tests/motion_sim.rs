@@ -3,15 +3,15 @@
 
 use std::collections::BTreeMap;
 
-mod common;
-
-use arrow::array::{Array, Float64Array, Int64Array};
+use arrow_array::{Array, Int64Array};
 use labeler::geo::Projector;
 use labeler::motion::{
     self, compensate, default_vehicles, Compensation, Iso3, MotionConfig, RateSource, Trajectory,
 };
 use labeler::sim::{self, msgs, output, SimConfig};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use crate::common::{self, column_f64};
 
 const S: f64 = 0.1; // sweep period, s
 const CUT_DEG: f64 = 180.0; // front of the car mid-scan
@@ -230,12 +230,6 @@ fn lidar_pose_in_map_composes_base_and_extrinsic() {
     assert!(dist(m.apply([1.0, 0.0, 0.0]), [100.0, 202.0, 52.0]) < 1e-12);
 }
 
-fn col_f64(b: &arrow::record_batch::RecordBatch, name: &str) -> Vec<f64> {
-    let c = b.column_by_name(name).unwrap();
-    let a = c.as_any().downcast_ref::<Float64Array>().unwrap();
-    (0..a.len()).map(|i| a.value(i)).collect()
-}
-
 #[test]
 fn simulated_roundabout_poses_match_truth_within_reported_sigma() {
     let cfg = SimConfig {
@@ -323,14 +317,14 @@ fn simulated_roundabout_poses_match_truth_within_reported_sigma() {
     let starts = b.column_by_name("start_ns").unwrap();
     let starts = starts.as_any().downcast_ref::<Int64Array>().unwrap();
     let (bx, by, byaw) = (
-        col_f64(&b, "base_x_m"),
-        col_f64(&b, "base_y_m"),
-        col_f64(&b, "base_yaw_rad"),
+        column_f64(&b, "base_x_m"),
+        column_f64(&b, "base_y_m"),
+        column_f64(&b, "base_yaw_rad"),
     );
     let (lx, ly, speed) = (
-        col_f64(&b, "lidar_x_m"),
-        col_f64(&b, "lidar_y_m"),
-        col_f64(&b, "speed_mps"),
+        column_f64(&b, "lidar_x_m"),
+        column_f64(&b, "lidar_y_m"),
+        column_f64(&b, "speed_mps"),
     );
     let (mut within, mut n, mut z2, mut worst_yaw) = (0usize, 0usize, 0.0, 0.0f64);
     for i in 0..b.num_rows() {
@@ -392,8 +386,8 @@ fn compensation_against_truth_points(
     traj: &Trajectory,
     ext: &motion::Extrinsics,
 ) {
-    use arrow::array::AsArray;
-    use arrow::datatypes::{Float32Type, Int64Type, UInt8Type};
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float32Type, Int64Type, UInt8Type};
     use labeler::sim::drive::{Motion, RouteMotion};
     // Per laser, (stamp, true hit) sorted by stamp; the packet's whole-µs clock makes decoded
     // stamps agree with the truth to within 1 µs, so points match by nearest stamp.

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use labeler::recording::{self, SCAN_TYPE};
 
-#[path = "recording_support/mod.rs"]
+#[path = "common/recording.rs"]
 mod common;
 
 struct Counting;

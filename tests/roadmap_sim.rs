@@ -15,7 +15,6 @@ use std::fs;
 use std::io::BufWriter;
 use std::path::Path;
 
-use assert_cmd::Command;
 use labeler::dataset::npy::read_npy_f32;
 use labeler::evidential::features::FeatureSet;
 use labeler::evidential::mapper::{cell_index, MapperConfig};
@@ -23,9 +22,9 @@ use labeler::sim::truth;
 use labeler::sim::{self, SimConfig};
 use serde_json::Value;
 
-#[path = "common/traffic.rs"]
-mod traffic;
-use traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
+use crate::common::{labeler_in, ok_json};
+
+use crate::common::traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
 
 const SEED: u64 = 5;
 /// A truth vehicle counts when it has at least this many truth echoes in the rotation.
@@ -35,24 +34,6 @@ const WARM_UP: usize = 3;
 const DRIVE_S: f64 = 6.0;
 /// Traffic advanced along its paths so that vehicles cross the grid within a short drive.
 const TRAFFIC_ADVANCE_S: f64 = 3.5;
-
-fn labeler(dir: &Path) -> Command {
-    let mut c = Command::cargo_bin("labeler").unwrap();
-    c.current_dir(dir);
-    c
-}
-
-fn ok_json(c: &mut Command) -> Value {
-    let out = c.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().last().unwrap_or_default();
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
 
 /// Write the drive as `labeler simulate` does (map, DBC, bag, truth), with the traffic advanced.
 fn write_recording(dir: &Path, world: &sim::World, cfg: &SimConfig) -> sim::DriveSummary {
@@ -110,9 +91,9 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
         "[dataset]\npreviews = false\ngrids = false\n",
     )
     .unwrap();
-    let run = ok_json(labeler(dir).args(["--json", "run", "--every", "2m"]));
+    let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "2m"]));
     eprintln!("run: {run} ({:.1} s)", t_all.elapsed().as_secs_f64());
-    let split = ok_json(labeler(dir).args([
+    let split = ok_json(labeler_in(dir).args([
         "--json",
         "split",
         "out/dataset",
@@ -125,7 +106,7 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
     let mut models = Vec::new();
     for set in FeatureSet::ALL {
         let name = format!("{}.json", set.name());
-        let s = ok_json(labeler(dir).args([
+        let s = ok_json(labeler_in(dir).args([
             "--json",
             "classify",
             "train",
@@ -142,7 +123,7 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
     }
     eprintln!("trained ({:.1} s)", t_all.elapsed().as_secs_f64());
     let stem = format!("roundabout_s{SEED}");
-    let rm = ok_json(labeler(dir).args([
+    let rm = ok_json(labeler_in(dir).args([
         "--json",
         "roadmap",
         &format!("recordings/{stem}.mcap"),

@@ -5,28 +5,20 @@
 use std::collections::BTreeMap;
 
 use labeler::grid::{self, GridConfig, Pose};
-use labeler::map::{Class, MetricFeature, MetricShape, RoadMap};
+use labeler::map::{Class, RoadMap};
 use labeler::recording::{self, Recording};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-#[path = "recording_support/mod.rs"]
-mod recording_support;
-
-fn lanelet(id: String, class: Class, left: Vec<[f64; 2]>, right: Vec<[f64; 2]>) -> MetricFeature {
-    MetricFeature {
-        id,
-        class,
-        shape: MetricShape::Lanelet { left, right },
-    }
-}
+use crate::common::lanelet;
+use crate::common::recording::write_metadata;
 
 /// Random quads (some do-not-care, overlapping the road ones) and a long road, as in the map
 /// geometry tests.
 fn random_map(seed: u64) -> RoadMap {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut feats = vec![lanelet(
-        "long road".into(),
+        "long road",
         Class::Road,
         vec![[-90.0, 3.5], [40.0, 10.0], [110.0, 3.5]],
         vec![[-90.0, 0.0], [40.0, 6.5], [110.0, 0.0]],
@@ -237,7 +229,7 @@ fn indexed_small_topic_pass_equals_the_stream() {
             files.push(file);
         }
         let names: Vec<&str> = files.iter().map(String::as_str).collect();
-        recording_support::write_metadata(&folder, "mcap", &names);
+        write_metadata(&folder, "mcap", &names);
         let rec = recording::open(&folder).unwrap();
         let want = streamed_without_lidar(&rec);
         let (got, was_indexed) = kept_without_lidar(&rec);

@@ -27,7 +27,8 @@ pub enum MapCommand {
 pub struct MapArgs {
     /// Map: Lanelet2 .osm or GeoJSON .geojson/.json.
     pub map: PathBuf,
-    /// Metric CRS: "utm", "local", or a PROJ string / EPSG code (default: [map] crs, "utm").
+    /// Metric CRS: "utm", "local", "mgrs:<square>", or a PROJ string / EPSG code (default:
+    /// [map] crs, "utm"); see [map] crs for what builds without `--features proj` cover.
     #[arg(long)]
     pub crs: Option<String>,
 }

@@ -520,8 +520,12 @@ mod tests {
 
     #[test]
     fn real_reference_cloud_parses() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/real/velodyne/nebula_vlp16_dual_reference.pcd");
+        // The real-data folder: $LABELER_REAL_DATA, else the workspace's beside the crate.
+        let dir = std::env::var_os("LABELER_REAL_DATA").map_or_else(
+            || Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real"),
+            std::path::PathBuf::from,
+        );
+        let path = dir.join("velodyne/nebula_vlp16_dual_reference.pcd");
         let Ok(bytes) = std::fs::read(&path) else {
             eprintln!("skipped: {} is absent", path.display());
             return;

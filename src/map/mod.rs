@@ -86,8 +86,9 @@ impl Class {
 #[serde(default, deny_unknown_fields)]
 pub struct MapConfig {
     /// Metric CRS for map and GNSS: `"utm"` (zone of the map centre), `"local"` (transverse
-    /// Mercator at the map centre), or any PROJ string / `AUTHORITY:CODE` such as `"EPSG:2154"`.
-    /// Default `"utm"`.
+    /// Mercator at the map centre), `"mgrs:<square>"` (UTM from that 100 km square's corner),
+    /// a tmerc/utm/lcc PROJ string or an `EPSG:` code the built-in projections cover (UTM,
+    /// national TM/LCC grids); any PROJ definition with `--features proj`. Default `"utm"`.
     pub crs: String,
     /// Lanelet2 subtypes (and area subtypes) that are drivable road. Default
     /// `["road", "highway", "play_street", "emergency_lane", "crosswalk"]` (crosswalks lie on the

@@ -1,20 +1,125 @@
-//! Shared by the integration tests that read real captures.
+//! Helpers shared by the integration-test modules: real captures, the `labeler` binary and its
+//! JSON summaries, map features, Parquet columns. `recording` builds small recordings (also
+//! used by tests/recording_memory.rs and benches/recording.rs); `traffic` is simulator truth
+//! for the road-grid tests.
 
-use std::path::PathBuf;
+pub mod recording;
+pub mod traffic;
 
-/// `../shared/data/real/<rel>` from the crate root, or None (with the reason printed) when the
-/// real captures are absent, as in a clone outside this workspace.
+use std::path::{Path, PathBuf};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type};
+use arrow_array::RecordBatch;
+use arrow_schema::DataType;
+use assert_cmd::Command;
+use labeler::map::{Class, MetricFeature, MetricShape};
+use serde_json::Value;
+
+/// The real-data folder: `$LABELER_REAL_DATA`, else `shared/data/real` in the first folder
+/// above the crate root that has one (the layout of the development workspace and of CI).
+pub fn real_data_dir() -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("LABELER_REAL_DATA") {
+        return Some(PathBuf::from(d));
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .skip(1)
+        .map(|a| a.join("shared/data/real"))
+        .find(|p| p.is_dir())
+}
+
+/// `<real data>/<rel>`, or None (with the reason printed) when the real captures are absent.
 pub fn real(rel: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/real")
-        .join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
+    let found = real_data_dir().map(|d| d.join(rel)).filter(|p| p.exists());
+    if found.is_none() {
         eprintln!(
-            "skipped: {} is absent (real captures live outside the repository)",
-            p.display()
+            "skipped: {rel} not found in the real-data folder (set LABELER_REAL_DATA; {})",
+            match real_data_dir() {
+                Some(d) => format!("looked in {}", d.display()),
+                None => "no shared/data/real above the crate either".to_string(),
+            }
         );
-        None
+    }
+    found
+}
+
+/// The `labeler` binary of this package.
+pub fn labeler() -> Command {
+    Command::cargo_bin("labeler").unwrap()
+}
+
+/// The `labeler` binary run in `dir` (never the test process's current directory, which is
+/// shared by every test thread).
+pub fn labeler_in(dir: &Path) -> Command {
+    let mut c = labeler();
+    c.current_dir(dir);
+    c
+}
+
+/// `labeler simulate` of the roundabout town into `dir`: recordings/ and maps/.
+pub fn simulate(dir: &Path, seed: &str, duration: &str, extra: &[&str]) {
+    let mut c = labeler_in(dir);
+    c.args([
+        "simulate",
+        "--town",
+        "roundabout",
+        "--seed",
+        seed,
+        "--duration",
+        duration,
+        "--out",
+        "recordings",
+        "--maps",
+        "maps",
+    ])
+    .args(extra);
+    c.assert().success();
+}
+
+/// The last line of a command's stdout (its JSON summary), parsed.
+pub fn json_of(out: &[u8]) -> Value {
+    let text = String::from_utf8_lossy(out);
+    let line = text.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+/// Runs `c`, asserts it succeeded (showing its stderr if not) and returns its JSON summary.
+pub fn ok_json(c: &mut Command) -> Value {
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json_of(&out.stdout)
+}
+
+/// A lanelet map feature from its left and right bounds.
+pub fn lanelet(
+    id: impl Into<String>,
+    class: Class,
+    left: Vec<[f64; 2]>,
+    right: Vec<[f64; 2]>,
+) -> MetricFeature {
+    MetricFeature {
+        id: id.into(),
+        class,
+        shape: MetricShape::Lanelet { left, right },
+    }
+}
+
+/// A floating-point Parquet/Arrow column (f64 or f32) as f64.
+pub fn column_f64(b: &RecordBatch, name: &str) -> Vec<f64> {
+    let c = b.column_by_name(name).unwrap();
+    match c.data_type() {
+        DataType::Float64 => c.as_primitive::<Float64Type>().values().to_vec(),
+        DataType::Float32 => c
+            .as_primitive::<Float32Type>()
+            .values()
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect(),
+        other => panic!("column {name} is {other}, not a float"),
     }
 }

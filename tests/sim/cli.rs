@@ -2,11 +2,7 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
-
-fn labeler() -> Command {
-    Command::cargo_bin("labeler").unwrap()
-}
+use crate::common::labeler;
 
 #[test]
 fn list_shows_every_town() {

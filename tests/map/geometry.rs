@@ -7,13 +7,7 @@ use labeler::map::{Class, MetricFeature, MetricShape, RoadMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn lanelet(id: &str, class: Class, left: Vec<[f64; 2]>, right: Vec<[f64; 2]>) -> MetricFeature {
-    MetricFeature {
-        id: id.into(),
-        class,
-        shape: MetricShape::Lanelet { left, right },
-    }
-}
+use crate::common::lanelet;
 
 fn line(a: [f64; 2], b: [f64; 2], n: usize) -> Vec<[f64; 2]> {
     (0..=n)
@@ -57,7 +51,7 @@ fn roundabout() -> Vec<MetricFeature> {
     (0..4)
         .map(|q| {
             lanelet(
-                &format!("lanelet {q}"),
+                format!("lanelet {q}"),
                 Class::Road,
                 arc(20.0, q),
                 arc(12.0, q),
@@ -189,7 +183,7 @@ fn rtree_matches_brute_force() {
         } else {
             Class::Road
         };
-        feats.push(lanelet(&format!("quad {k}"), class, left, right));
+        feats.push(lanelet(format!("quad {k}"), class, left, right));
     }
     let map = RoadMap::build(&feats).unwrap();
     let edges: Vec<_> = map.road_edges().collect();

@@ -5,25 +5,21 @@
 use std::collections::HashMap;
 use std::io::Cursor;
 
-use arrow::array::AsArray;
-use arrow::compute::cast;
-use arrow::datatypes::{DataType, Float64Type, Int64Type, UInt8Type};
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Int64Type, UInt8Type};
 use labeler::pipeline::decode_recording;
 use labeler::recording::RecordingConfig;
 use labeler::sensor::velodyne::{DecodeConfig, Point, Scan};
 use labeler::sim::{self, lidar::VLP32C_LASERS_DEG, SimConfig};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
+use crate::common::column_f64;
+
 struct Truth {
     laser: u8,
     stamp_ns: i64,
     azimuth_deg: f64,
     range_noisy_m: f64,
-}
-
-fn column_f64(b: &arrow::record_batch::RecordBatch, name: &str) -> Vec<f64> {
-    let c = cast(b.column_by_name(name).unwrap(), &DataType::Float64).unwrap();
-    c.as_primitive::<Float64Type>().values().to_vec()
 }
 
 #[test]

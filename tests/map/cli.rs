@@ -1,7 +1,8 @@
 //! `labeler map info|render|query` and `labeler grid`: outputs and exit codes.
 
-use assert_cmd::Command;
 use labeler::geo::Projector;
+
+use crate::common::labeler;
 
 const LAT0: f64 = 48.78;
 const LON0: f64 = 2.03;
@@ -42,10 +43,6 @@ fn write_map(dir: &std::path::Path) -> std::path::PathBuf {
     let path = dir.join("square.geojson");
     std::fs::write(&path, text).unwrap();
     path
-}
-
-fn labeler() -> Command {
-    Command::cargo_bin("labeler").unwrap()
 }
 
 #[test]

@@ -190,7 +190,8 @@ fn err_of(text: &str) -> String {
         })?;
         RoadMap::build(&src.project(&p)?)
     });
-    r.expect_err("bad input accepted").to_string()
+    // The message with its causes, as the CLI prints it.
+    labeler::error::error_chain(&r.expect_err("bad input accepted"))
 }
 
 #[test]

@@ -3,15 +3,9 @@
 
 use labeler::recording::{self, Format, LidarPacket, RecordingError, PACKET_TYPE, SCAN_TYPE};
 
-#[path = "recording_support/mod.rs"]
-mod common;
-use common::*;
+use crate::common::recording::*;
 
 const IMU: &str = "sensor_msgs/msg/Imu";
-
-fn stamp_ns(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
-}
 
 /// Two scans (3 + 2 packets) on /velodyne_packets plus an IMU topic interleaved.
 fn sample_topics() -> (Vec<Scan>, Vec<TopicData>) {
@@ -33,7 +27,7 @@ fn sample_topics() -> (Vec<Scan>, Vec<TopicData>) {
 fn expected_packets(scans: &[Scan]) -> Vec<(i64, [u8; 1206])> {
     scans
         .iter()
-        .flat_map(|s| s.packets.iter().map(|p| (stamp_ns(&p.stamp), p.data)))
+        .flat_map(|s| s.packets.iter().map(|p| (ns(&p.stamp), p.data)))
         .collect()
 }
 
@@ -164,7 +158,7 @@ fn big_endian_cdr_and_single_packet_messages_decode() {
     assert!(got
         .iter()
         .zip(&s.packets)
-        .all(|(g, p)| g.data == p.data && g.stamp_ns == stamp_ns(&p.stamp)));
+        .all(|(g, p)| g.data == p.data && g.stamp_ns == ns(&p.stamp)));
     let path = dir.path().join("single.db3");
     write_db3(&path, &[("/velodyne_packet", PACKET_TYPE, single)]);
     let got = packets_of(&recording::open(&path).unwrap());

@@ -9,8 +9,7 @@ use labeler::sensor::velodyne::{
     RETURN_STRONGEST,
 };
 
-mod common;
-use common::real;
+use crate::common::real;
 
 /// Packets of every VelodyneScan message: (bag message stamp, [(packet stamp ns, bytes)]).
 /// (packet stamp ns, 1206 bytes).

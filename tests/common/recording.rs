@@ -31,7 +31,8 @@ pub struct Scan {
     pub packets: Vec<Packet>,
 }
 
-fn ns(t: &Time) -> i64 {
+/// A ROS time in nanoseconds.
+pub fn ns(t: &Time) -> i64 {
     i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
 }
 

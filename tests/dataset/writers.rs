@@ -3,10 +3,10 @@
 
 use std::fs;
 
-use arrow::array::{
+use arrow_array::{
     Array, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray, UInt64Array,
 };
-use arrow::datatypes::DataType;
+use arrow_schema::DataType;
 use labeler::dataset::kitti::{self, write_kitti};
 use labeler::dataset::labelled::testing::example_scan;
 use labeler::dataset::labelled::{LabelledPoint, LabelledScan, LABELLED_CHANNELS};

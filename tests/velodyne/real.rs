@@ -1,4 +1,5 @@
-//! Real captures and calibration files from ../shared/data/real (skipped when absent).
+//! Real captures and calibration files from the real-data folder (`common::real`; skipped when
+//! absent).
 
 use std::path::PathBuf;
 
@@ -7,8 +8,7 @@ use labeler::sensor::velodyne::{
 };
 use pcap_parser::{LegacyPcapSlice, PcapBlockOwned};
 
-mod common;
-use common::real;
+use crate::common::real;
 
 /// UDP payloads of a classic pcap (Ethernet / IPv4 / UDP): (capture stamp ns, dst port, payload).
 fn udp_payloads(path: &PathBuf) -> Vec<(i64, u16, Vec<u8>)> {

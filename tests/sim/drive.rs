@@ -6,31 +6,9 @@ use std::collections::BTreeMap;
 use labeler::sim::{self, SimConfig};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::Deserialize;
-use serde_big_array::BigArray;
 
-#[derive(Deserialize)]
-struct Time {
-    sec: i32,
-    nanosec: u32,
-}
-#[derive(Deserialize)]
-#[allow(dead_code)]
-struct Header {
-    stamp: Time,
-    frame_id: String,
-}
-#[derive(Deserialize)]
-struct Packet {
-    stamp: Time,
-    #[serde(with = "BigArray")]
-    data: [u8; 1206],
-}
-#[derive(Deserialize)]
-struct Scan {
-    #[allow(dead_code)]
-    header: Header,
-    packets: Vec<Packet>,
-}
+use crate::common::recording::{Header, Scan};
+
 #[derive(Deserialize)]
 struct Fix {
     #[allow(dead_code)]
@@ -131,10 +109,9 @@ fn bag_packets_agree_with_truth_and_drive_is_deterministic() {
     }
     for batch in reader {
         let b = batch.unwrap();
-        use arrow::array::{
-            AsArray, Float32Array, Int64Array, UInt16Array, UInt32Array, UInt8Array,
-        };
-        use arrow::datatypes::*;
+        use arrow_array::cast::AsArray;
+        use arrow_array::types::*;
+        use arrow_array::{Float32Array, Int64Array, UInt16Array, UInt32Array, UInt8Array};
         let col = |n: &str| b.column_by_name(n).unwrap().clone();
         let scan = col("scan");
         let scan = scan.as_primitive::<UInt32Type>();

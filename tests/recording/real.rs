@@ -1,29 +1,14 @@
-//! Recording input against real captures in ../shared/data/real (skipped when absent).
+//! Recording input against real captures in the real-data folder (skipped when absent).
 
 use std::path::PathBuf;
 
 use labeler::recording::{self, Format, LidarPacket, SCAN_TYPE};
 
-#[path = "recording_support/mod.rs"]
-mod common;
+use crate::common::recording as support;
 
-/// `../shared/data/real/velodyne/<name>` from the crate root; a worktree one level deeper
-/// finds it further up.
+/// `<real data>/velodyne/<name>` (see `common::real`).
 fn real(name: &str) -> Option<PathBuf> {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let found = root
-        .ancestors()
-        .skip(1)
-        .map(|a| a.join("shared/data/real/velodyne").join(name))
-        .find(|p| p.exists());
-    if found.is_none() {
-        eprintln!(
-            "skipped: {name} not found in ../shared/data/real/velodyne above {} \
-             (real data lives outside the repository)",
-            root.display()
-        );
-    }
-    found
+    crate::common::real(&format!("velodyne/{name}"))
 }
 
 fn all_packets(rec: &recording::Recording) -> Vec<LidarPacket> {
@@ -92,9 +77,9 @@ fn nebula_messages_decode_like_the_serde_cdr_oracle() {
     let mut n = 0;
     for m in rec.messages(Some("/velodyne_packets")).unwrap() {
         let m = m.unwrap();
-        let oracle: common::Scan = cdr::deserialize(&m.data).unwrap();
+        let oracle: support::Scan = cdr::deserialize(&m.data).unwrap();
         let view = recording::ScanView::parse(&m.data).unwrap();
-        common::assert_same(&oracle, &view);
+        support::assert_same(&oracle, &view);
         n += 1;
     }
     assert_eq!(n, 4);

@@ -1,0 +1,52 @@
+//! The integration tests, one binary with a module per area (`cargo test --test integration
+//! velodyne::` runs one area). Shared helpers live in `common`. The counting-allocator test
+//! is its own binary (tests/recording_memory.rs): a global allocator here would count the
+//! allocations of every test running beside it.
+
+mod common;
+
+mod classify_sim;
+mod cli;
+mod decode_real;
+mod eval_grids;
+mod ground_sim;
+mod label_run;
+mod pipeline_lib;
+mod mapper_sim;
+mod motion_sim;
+mod roadmap_sim;
+mod runspeed;
+
+mod dataset {
+    mod pcd;
+    mod writers;
+}
+
+mod map {
+    mod cli;
+    mod formats;
+    mod geometry;
+}
+
+mod recording {
+    mod real;
+    mod roundtrip;
+}
+
+mod sim {
+    mod cli;
+    mod decode;
+    mod drive;
+    mod physics;
+    mod towns;
+}
+
+mod velodyne {
+    mod decode_oracles;
+    mod nebula;
+    mod proptests;
+    mod range_image;
+    mod real;
+    mod synthetic;
+    mod two_point;
+}
