@@ -80,7 +80,7 @@ pub enum EvalGridsError {
     },
     #[error("{truth}: shape {found:?}, expected 2 dimensions (rows, cols)")]
     TruthShape { truth: String, found: Vec<usize> },
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Metrics {
         path: String,
         source: metrics::MetricsError,

@@ -8,7 +8,6 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
-use crate::pipeline::{load_maps, open_drive, Drive};
 use super::{Ctx, UsageError};
 use crate::dataset;
 use crate::error::Outcome;
@@ -16,6 +15,7 @@ use crate::grid::{self, Pose};
 use crate::label::select::{parse_distance_m, Odometer};
 use crate::motion;
 use crate::pipeline;
+use crate::pipeline::{load_maps, open_drive, Drive};
 
 /// Example: `labeler grids recordings/roundabout_s7.mcap --every-scan --out out/grids`
 ///

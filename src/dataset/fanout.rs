@@ -18,9 +18,7 @@ use crate::map::RoadMap;
 use crate::pipeline::{pose_enu_yaw, LabelledRotation, ScanMotion};
 
 /// Extra exports of a dataset.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum, Serialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Export {
     /// SemanticKITTI velodyne/labels/probs.
@@ -107,8 +105,13 @@ impl ScanOutputs<'_> {
         let nc = self.channels.len();
         let img_rel = manifest::image_file(&name);
         let d = self.durability;
-        super::npy::write_f32_with(&dir.join(&img_rel), &[out.rows, out.cols, nc], &out.image, d)
-            .map_err(io(&img_rel))?;
+        super::npy::write_f32_with(
+            &dir.join(&img_rel),
+            &[out.rows, out.cols, nc],
+            &out.image,
+            d,
+        )
+        .map_err(io(&img_rel))?;
         files.push(img_rel);
         let [east_m, north_m, up_m, yaw_rad] = pose_enu_yaw(&out.lidar_in_map);
         let [roll_rad, pitch_rad, _] = out.lidar_in_map.rpy();
@@ -137,11 +140,16 @@ impl ScanOutputs<'_> {
         let cfg = self.cfg;
         if cfg.dataset.previews {
             let rel = format!("previews/{name}.png");
-            super::preview::write_preview_with(&dir.join(&rel), &labelled, cfg.writers.preview(), d)
-                .map_err(|source| FanoutError::Preview {
-                    file: rel.clone(),
-                    source,
-                })?;
+            super::preview::write_preview_with(
+                &dir.join(&rel),
+                &labelled,
+                cfg.writers.preview(),
+                d,
+            )
+            .map_err(|source| FanoutError::Preview {
+                file: rel.clone(),
+                source,
+            })?;
             files.push(rel);
         }
         if cfg.dataset.grids {
@@ -156,12 +164,12 @@ impl ScanOutputs<'_> {
             files.push(rel);
         }
         if self.exports.contains(&Export::Kitti) {
-            let k = super::kitti::write_kitti_with(&dir.join("kitti"), &labelled, d).map_err(|source| {
-                FanoutError::Kitti {
+            let k = super::kitti::write_kitti_with(&dir.join("kitti"), &labelled, d).map_err(
+                |source| FanoutError::Kitti {
                     scan: name.clone(),
                     source,
-                }
-            })?;
+                },
+            )?;
             for p in [k.velodyne, k.labels, k.probs] {
                 if let Ok(rel) = p.strip_prefix(dir) {
                     files.push(rel.to_string_lossy().to_string());

@@ -38,7 +38,7 @@ pub enum LasError {
     },
     #[error("{path}: las: {message}")]
     Las { path: String, message: String },
-    #[error("CRS {crs:?}: PROJ cannot give its WKT: {message}")]
+    #[error("CRS {crs:?}: no WKT for it: {message}")]
     Crs { crs: String, message: String },
     #[error(
         "{path}: scans are in different CRSs: scan {index} has {found:?}, expected {expected:?}"

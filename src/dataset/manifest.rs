@@ -143,8 +143,7 @@ pub fn finalize(
             text.push('\n');
         }
         let path = dir.join("splits").join(format!("{}.txt", side.as_str()));
-        super::write_atomic_with(&path, d, |w| w.write_all(text.as_bytes()))
-            .map_err(wio(&path))?;
+        super::write_atomic_with(&path, d, |w| w.write_all(text.as_bytes())).map_err(wio(&path))?;
     }
 
     // Train statistics.

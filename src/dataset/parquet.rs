@@ -21,12 +21,12 @@ use ::parquet::file::properties::WriterPropertiesPtr;
 use ::parquet::file::properties::{EnabledStatistics, WriterProperties};
 use ::parquet::file::writer::{SerializedFileWriter, SerializedPageWriter, TrackedWrite};
 use ::parquet::schema::types::ColumnDescPtr;
+use arrow_array::RecordBatch;
 use arrow_array::{
     Array, ArrayRef, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray,
     UInt64Array,
 };
 use arrow_schema::{DataType, Field, Schema};
-use arrow_array::RecordBatch;
 use bytes::Bytes;
 use rayon::prelude::*;
 

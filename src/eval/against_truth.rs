@@ -229,13 +229,12 @@ pub fn evaluate_against_truth(
         if state.scans.is_empty() {
             continue;
         }
-        let f = found
-            .iter()
-            .find(|f| f.id == r.recording)
-            .ok_or_else(|| EvalError::MissingRecording {
+        let f = found.iter().find(|f| f.id == r.recording).ok_or_else(|| {
+            EvalError::MissingRecording {
                 recording: r.recording.clone(),
                 dir: recordings_dir.to_path_buf(),
-            })?;
+            }
+        })?;
         let truth_path = recordings_dir.join(format!("{}.truth_points.parquet", r.recording));
         let mut truth_stream =
             truth::PointsByScan::open(&truth_path).map_err(|source| EvalError::Truth {

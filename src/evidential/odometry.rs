@@ -5,7 +5,6 @@
 
 use serde::{Deserialize, Serialize};
 
-
 /// Pose of the new sensor frame expressed in the previous one (what the grid must be moved by):
 /// a point q in the new frame is R(dyaw)·q + (dx, dy) in the previous one.
 #[derive(Debug, Clone, Copy, Default)]

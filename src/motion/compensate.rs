@@ -1,10 +1,9 @@
 //! Rigid transforms and motion compensation of one scan.
 
 use super::config::Compensation;
-use super::iso3::Iso3;
 use super::inputs::Extrinsics;
+use super::iso3::Iso3;
 use super::trajectory::VehiclePose;
-
 
 /// map ← lidar at the pose's time: map ← base_link (E, N, U and roll, pitch, yaw) ∘ base ←
 /// lidar.

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 
 use crate::recording::{CdrError, CdrReader, Recording};
 
-use super::iso3::Iso3;
 use super::config::{HeadingSource, MotionConfig, VehicleProfile};
 use super::dbc::{self, CanSignal, Quantity};
+use super::iso3::Iso3;
 use super::MotionError;
 
 const FIX_TYPE: &str = "sensor_msgs/NavSatFix";
@@ -175,7 +175,10 @@ pub fn read_inputs(
         let m = match item {
             Ok(m) => m,
             Err(e) => {
-                c.skip(format!("recording: {}", short_reason(&crate::error::error_chain(&e))));
+                c.skip(format!(
+                    "recording: {}",
+                    short_reason(&crate::error::error_chain(&e))
+                ));
                 continue;
             }
         };

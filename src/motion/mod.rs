@@ -14,7 +14,6 @@ mod iso3;
 mod trajectory;
 
 pub use compensate::{compensate, compensate_scan, lidar_pose_in_map};
-pub use iso3::Iso3;
 pub use config::{
     default_vehicles, Compensation, HeadingSource, MotionConfig, VehicleProfile, Vehicles,
 };
@@ -22,6 +21,7 @@ pub use dbc::CanSignal;
 pub use inputs::{
     read_inputs, Extrinsics, Fix, Heading, Inputs, RateSource, Speed, YawRate, TF_TYPE,
 };
+pub use iso3::Iso3;
 pub use trajectory::{Trajectory, VehiclePose};
 
 /// Why motion inputs could not be read or used.

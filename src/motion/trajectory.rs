@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 
 use crate::geo::Projector;
 
-use super::iso3::Iso3;
 use super::inputs::{Heading, Inputs, Speed, YawRate};
+use super::iso3::Iso3;
 use super::MotionError;
 
 /// base_link pose at one time, map CRS.

@@ -230,7 +230,11 @@ pub fn decode_opened(
                     on_scan(scan).map_err(PipelineError::Sink)?;
                 }
             }
-            Err(e) => record_skip(&mut skips, Some(packet.msg_index), crate::error::error_chain(&e)),
+            Err(e) => record_skip(
+                &mut skips,
+                Some(packet.msg_index),
+                crate::error::error_chain(&e),
+            ),
         }
     }
     let stats = packets.stats();
@@ -504,7 +508,11 @@ pub fn decode_selected(
                     on_scan(scan).map_err(PipelineError::Sink)?;
                 }
             }
-            Err(e) => record_skip(&mut out, Some(packet.msg_index), crate::error::error_chain(&e)),
+            Err(e) => record_skip(
+                &mut out,
+                Some(packet.msg_index),
+                crate::error::error_chain(&e),
+            ),
         }
     }
     if packets.stats().skipped != skipped_seen {

@@ -50,7 +50,9 @@ pub enum DriveError {
         #[source]
         source: MotionError,
     },
-    #[error("{path}: no usable GNSS fix (sensor_msgs/msg/NavSatFix): scans cannot be posed{skipped}")]
+    #[error(
+        "{path}: no usable GNSS fix (sensor_msgs/msg/NavSatFix): scans cannot be posed{skipped}"
+    )]
     NoFix {
         path: PathBuf,
         /// "; skipped: reason (n×), …" or empty.
@@ -137,7 +139,11 @@ pub struct MapFile {
 }
 
 /// The maps of `dir` (.osm, .geojson, .json; sorted by path), or only `only`.
-pub fn load_maps(dir: &Path, only: Option<&Path>, cfg: &Config) -> Result<Vec<MapFile>, DriveError> {
+pub fn load_maps(
+    dir: &Path,
+    only: Option<&Path>,
+    cfg: &Config,
+) -> Result<Vec<MapFile>, DriveError> {
     let mut paths = Vec::new();
     if let Some(p) = only {
         paths.push(p.to_path_buf());
@@ -255,13 +261,12 @@ pub fn open_drive<'m>(
         path: map.path.clone(),
         source,
     };
-    let projector =
-        Projector::new(&cfg.map.crs, map.source.extent()).map_err(|source| {
-            DriveError::Projection {
-                path: map.path.clone(),
-                source,
-            }
-        })?;
+    let projector = Projector::new(&cfg.map.crs, map.source.extent()).map_err(|source| {
+        DriveError::Projection {
+            path: map.path.clone(),
+            source,
+        }
+    })?;
     let features = map.source.project(&projector).map_err(in_map)?;
     let road = RoadMap::build(&features).map_err(in_map)?;
     let trajectory = motion::Trajectory::new(&inputs, &projector, cfg.motion.max_pose_gap_s)

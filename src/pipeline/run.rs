@@ -17,7 +17,7 @@ use rayon::prelude::*;
 
 use super::decode::PipelineError;
 use super::drive::{open_drive, DriveError, Found, MapFile};
-use super::label::{labelled_channels, label_scan, LabelSetup, ScanMotion};
+use super::label::{label_scan, labelled_channels, LabelSetup, ScanMotion};
 use super::selection::SelectionPlan;
 use crate::config::Config;
 use crate::dataset::fanout::{Export, FanoutError, ScanOutputs};
@@ -135,11 +135,7 @@ pub enum LabelError {
 
 fn io_err(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunError {
     let path = path.to_path_buf();
-    move |source| RunError::Io {
-        what,
-        path,
-        source,
-    }
+    move |source| RunError::Io { what, path, source }
 }
 
 /// The settings that change labels or files, hashed into every recording's key.
@@ -176,8 +172,8 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
     let settings = settings_key(cfg, &plan.exports).map_err(RunError::Settings)?;
     std::fs::create_dir_all(&plan.out_dir).map_err(io_err("cannot create", &plan.out_dir))?;
     let dataset_dir = plan.out_dir.join(&plan.name);
-    let store =
-        Store::open(&plan.out_dir, &plan.name).map_err(io_err("cannot open dataset", &dataset_dir))?;
+    let store = Store::open(&plan.out_dir, &plan.name)
+        .map_err(io_err("cannot open dataset", &dataset_dir))?;
 
     let t_hash = Phase::start();
     let mut keys = Vec::new();
@@ -225,9 +221,10 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
         return Ok(report(m, true, vec![], ids, vec![]));
     }
 
-    store
-        .begin()
-        .map_err(io_err("cannot create the staging folder", &store.staging_dir))?;
+    store.begin().map_err(io_err(
+        "cannot create the staging folder",
+        &store.staging_dir,
+    ))?;
     // One sync of the staging folder at commit instead of one per file.
     let durability = Durability::Deferred;
     let flush = dataset::PeriodicFlush::start(&store.staging_dir, FLUSH_PERIOD);
@@ -381,12 +378,7 @@ fn label_recording(
         spec: &spec,
         durability,
     };
-    let selection = SelectionPlan::new(
-        cfg,
-        &drive.track,
-        &drive.trajectory,
-        drive.road.extent_m(),
-    );
+    let selection = SelectionPlan::new(cfg, &drive.track, &drive.trajectory, drive.road.extent_m());
 
     progress.recording_started(&f.id);
     // Room for the decoder to run ahead (a decoded rotation is about 2 MB): through a stretch of
@@ -481,4 +473,3 @@ impl Phase {
         )
     }
 }
-

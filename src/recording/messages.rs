@@ -1,6 +1,5 @@
 //! The generic message stream over a recording's parts.
 
-
 use super::{db3, mcap_file, pcap, Message, Part, Recording, RecordingError, SkipSpan};
 
 /// What [`Recording::messages_kept`] read.

@@ -21,7 +21,6 @@ use std::io::Read;
 use std::path::Path;
 use std::sync::Arc;
 
-
 mod bag;
 pub mod cdr;
 mod config;
@@ -36,13 +35,13 @@ pub mod velodyne_msgs;
 pub use cdr::{CdrError, CdrReader};
 pub use config::RecordingConfig;
 pub use error::RecordingError;
+pub use mcap_file::SkipSpan;
 pub use messages::{KeptMessages, Messages, StreamStats};
 pub(crate) use packets::{packet_stamp_span, span_union};
 pub use packets::{
-    parse_position, LidarPacket, LidarPackets, PositionPacket, PositionPackets, POSITION_PACKET_LEN,
-    VELODYNE_PACKET_LEN,
+    parse_position, LidarPacket, LidarPackets, PositionPacket, PositionPackets,
+    POSITION_PACKET_LEN, VELODYNE_PACKET_LEN,
 };
-pub use mcap_file::SkipSpan;
 pub use pcap::Ports;
 pub use velodyne_msgs::{ScanView, PACKET_TYPE, SCAN_TYPE};
 

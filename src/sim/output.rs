@@ -5,12 +5,12 @@ use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::sync::Arc;
 
+use arrow_array::RecordBatch;
 use arrow_array::{
     ArrayRef, BooleanArray, Float32Array, Float64Array, Int64Array, UInt16Array, UInt32Array,
     UInt8Array,
 };
 use arrow_schema::{DataType, Field, Schema};
-use arrow_array::RecordBatch;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::WriterProperties;

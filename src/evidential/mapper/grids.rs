@@ -14,7 +14,6 @@ pub struct GridPoint {
     pub mass: Mass,
 }
 
-
 /// The accumulated road grid: masses per cell (f32 structure of arrays, row-major), the points
 /// of the last scan in each cell and whether the cell was ever observed.
 #[derive(Debug, Clone)]

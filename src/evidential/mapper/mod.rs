@@ -27,8 +27,8 @@ pub use self::grids::{cell_index, GridPoint, ProjectionCounts, RoadGrid, ScanGri
 pub use self::histogram::LogCommonalityHistogram;
 pub use self::io::{road_grid_png, write_road_grid_npy};
 pub use self::reproject::{reproject, reproject_tracked};
+#[cfg(test)]
+use self::step::combine_f32;
 pub use self::step::{GridObject, Mapper, StepReport};
 pub use crate::evidential::odometry::EgoMotion;
 pub use crate::grid::morphology::{label_8connected, max_filter};
-#[cfg(test)]
-use self::step::combine_f32;

@@ -1,8 +1,8 @@
 //! One packet → points: per-channel firing time, azimuth interpolation inside a block,
 //! calibration, range filter, return flags.
 
-use super::raw::{RawPacket, BLOCKS, BLOCK_LEN, CHANNELS};
 use super::point::{Point, RETURN_LAST, RETURN_STRONGEST};
+use super::raw::{RawPacket, BLOCKS, BLOCK_LEN, CHANNELS};
 use super::{Calibration, Model, ReturnFilter, ReturnMode};
 
 const HOUR_NS: i64 = 3_600_000_000_000;

@@ -23,12 +23,10 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 pub use calib::{Calibration, LaserCalibration, VLP32C_LASERS_DEG};
+pub use point::{Point, RETURN_LAST, RETURN_STRONGEST};
 pub use range_image::{RangeImage, CHANNELS, NO_POINT};
 pub use raw::{packet_info, PacketInfo, RawError, RawPacket};
-pub use point::{Point, RETURN_LAST, RETURN_STRONGEST};
-pub use scan::{
-    ClockSource, Counters, Scan, ScanAssembler, SkipPoints, SKIP_SPAN_MARGIN_NS,
-};
+pub use scan::{ClockSource, Counters, Scan, ScanAssembler, SkipPoints, SKIP_SPAN_MARGIN_NS};
 
 /// Errors of the Velodyne stage above the raw layout. The caller adds file and message index.
 #[derive(Debug, thiserror::Error)]

@@ -101,7 +101,12 @@ impl Ground {
     }
 
     /// First intersection with the height field within [0, tmax]: (t, cell, normal).
-    pub(super) fn cast(&self, o: [f64; 3], d: [f64; 3], tmax: f64) -> Option<(f64, usize, [f64; 3])> {
+    pub(super) fn cast(
+        &self,
+        o: [f64; 3],
+        d: [f64; 3],
+        tmax: f64,
+    ) -> Option<(f64, usize, [f64; 3])> {
         let (mut ta, mut tb) = (0.0f64, tmax);
         if d[2] < 0.0 {
             ta = ta.max((self.zmax_m - o[2]) / d[2]);

@@ -58,7 +58,12 @@ impl Prim {
     }
 
     /// Nearest entry point in (1e-6, tmax): (t, normal, material).
-    pub(super) fn intersect(&self, o: [f64; 3], d: [f64; 3], tmax: f64) -> Option<(f64, [f64; 3], Material)> {
+    pub(super) fn intersect(
+        &self,
+        o: [f64; 3],
+        d: [f64; 3],
+        tmax: f64,
+    ) -> Option<(f64, [f64; 3], Material)> {
         match self.shape {
             Shape::Box {
                 c,
