@@ -161,7 +161,7 @@ fn local_to_crs(
 ) -> Result<[f64; 6], GeoError> {
     let f = |x: f64, y: f64| -> Result<(f64, f64), GeoError> {
         let (lat, lon) = local.inverse(x, y)?;
-        Ok(crs.forward(lat, lon)?)
+        crs.forward(lat, lon)
     };
     let (x0, y0) = (centre[0], centre[1]);
     let o = f(x0, y0)?;

@@ -30,25 +30,25 @@ pub enum DriveError {
     Map {
         path: PathBuf,
         #[source]
-        source: MapError,
+        source: Box<MapError>,
     },
     #[error("map {path}")]
     Projection {
         path: PathBuf,
         #[source]
-        source: GeoError,
+        source: Box<GeoError>,
     },
     #[error("cannot open {path}")]
     Open {
         path: PathBuf,
         #[source]
-        source: RecordingError,
+        source: Box<RecordingError>,
     },
     #[error("{path}: reading GNSS, heading, speed and extrinsics")]
     Inputs {
         path: PathBuf,
         #[source]
-        source: MotionError,
+        source: Box<MotionError>,
     },
     #[error(
         "{path}: no usable GNSS fix (sensor_msgs/msg/NavSatFix): scans cannot be posed{skipped}"
@@ -64,7 +64,7 @@ pub enum DriveError {
     Trajectory {
         path: PathBuf,
         #[source]
-        source: MotionError,
+        source: Box<MotionError>,
     },
 }
 
@@ -173,7 +173,7 @@ pub fn load_maps(
         })?;
         let source = map::parse(&bytes, &rules).map_err(|source| DriveError::Map {
             path: p.clone(),
-            source,
+            source: Box::new(source),
         })?;
         maps.push(MapFile {
             hash: format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)),
@@ -225,12 +225,12 @@ pub fn open_drive<'m>(
 ) -> Result<Drive<'m>, DriveError> {
     let rec = recording::open_with(path, &cfg.recording).map_err(|source| DriveError::Open {
         path: path.to_path_buf(),
-        source,
+        source: Box::new(source),
     })?;
     let inputs = motion::read_inputs(&rec, &cfg.motion, &cfg.vehicles, None).map_err(|source| {
         DriveError::Inputs {
             path: path.to_path_buf(),
-            source,
+            source: Box::new(source),
         }
     })?;
     if inputs.fixes.is_empty() {
@@ -259,12 +259,12 @@ pub fn open_drive<'m>(
     })?;
     let in_map = |source| DriveError::Map {
         path: map.path.clone(),
-        source,
+        source: Box::new(source),
     };
     let projector = Projector::new(&cfg.map.crs, map.source.extent()).map_err(|source| {
         DriveError::Projection {
             path: map.path.clone(),
-            source,
+            source: Box::new(source),
         }
     })?;
     let features = map.source.project(&projector).map_err(in_map)?;
@@ -272,7 +272,7 @@ pub fn open_drive<'m>(
     let trajectory = motion::Trajectory::new(&inputs, &projector, cfg.motion.max_pose_gap_s)
         .map_err(|source| DriveError::Trajectory {
             path: path.to_path_buf(),
-            source,
+            source: Box::new(source),
         })?;
     let track = inputs
         .fixes

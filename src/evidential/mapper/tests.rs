@@ -1,4 +1,3 @@
-
 use super::*;
 use crate::evidential::combine;
 use crate::evidential::mass::Mass;
