@@ -82,11 +82,18 @@ fn run_dataset_labels_a_drive_as_the_binary_does() {
         .args(["--json", "run", "--out", "bin", "--threads", "2"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(json_of(&out.stdout)["scans"].as_u64(), Some(scans as u64));
     for f in ["dataset.parquet", "splits/train.txt", "splits/val.txt"] {
         let a = std::fs::read(ds.join(f)).unwrap();
         let b = std::fs::read(dir.join("bin/dataset").join(f)).unwrap();
-        assert!(a == b, "{f} differs between the library call and the binary");
+        assert!(
+            a == b,
+            "{f} differs between the library call and the binary"
+        );
     }
 }

@@ -11,9 +11,9 @@ mod decode_real;
 mod eval_grids;
 mod ground_sim;
 mod label_run;
-mod pipeline_lib;
 mod mapper_sim;
 mod motion_sim;
+mod pipeline_lib;
 mod roadmap_sim;
 mod runspeed;
 
