@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use labeler::config::Config;
 use labeler::pipeline::{self, RunPlan, RunProgress};
 
-use crate::common::{json_of, labeler_in, simulate};
+use crate::common::{labeler_in, ok_json, simulate};
 
 #[derive(Default)]
 struct Count {
@@ -78,16 +78,8 @@ fn run_dataset_labels_a_drive_as_the_binary_does() {
     assert_eq!(again.reused.len(), 1);
 
     // The binary on the same inputs writes the same dataset, byte for byte.
-    let out = labeler_in(dir)
-        .args(["--json", "run", "--out", "bin", "--threads", "2"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert_eq!(json_of(&out.stdout)["scans"].as_u64(), Some(scans as u64));
+    let s = ok_json(labeler_in(dir).args(["--json", "run", "--out", "bin", "--threads", "2"]));
+    assert_eq!(s["scans"].as_u64(), Some(scans as u64));
     for f in ["dataset.parquet", "splits/train.txt", "splits/val.txt"] {
         let a = std::fs::read(ds.join(f)).unwrap();
         let b = std::fs::read(dir.join("bin/dataset").join(f)).unwrap();
