@@ -132,7 +132,7 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
 /// Where the built-in sample drive lives, relative to the working directory.
 pub const SAMPLE_BAG: &str = "recordings/roundabout_s7.mcap";
 
-/// The built-in sample drive (30 s of the roundabout town, seed 7: about 250 m, 25 labelled
+/// The built-in sample drive (30 s of the roundabout town, seed 7: about 220 m, 21 labelled
 /// scans at the default 10 m), simulated into
 /// `recordings/` and `maps/` on first use. Reproducible: the same command always writes the
 /// same bytes.
