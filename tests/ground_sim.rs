@@ -5,13 +5,11 @@
 use std::io::Cursor;
 
 use labeler::ground::{segment_scan, GroundConfig};
-use labeler::pipeline::decode_recording;
-use labeler::recording::RecordingConfig;
 use labeler::sensor::velodyne::{DecodeConfig, RangeImage, Scan};
 use labeler::sim::truth::{self, CLASS_OBSTACLE, CLASS_OTHER_GROUND, CLASS_ROAD};
 use labeler::sim::{self, SimConfig};
 
-use crate::common::labeler;
+use crate::common::{decode_all, labeler};
 
 struct Drive {
     dir: tempfile::TempDir,
@@ -48,18 +46,7 @@ fn drive(duration_s: f64) -> Drive {
     std::fs::write(&bag_path, bag.into_inner()).unwrap();
     std::fs::write(&points_path, &points).unwrap();
     std::fs::write(&scans_path, &scans).unwrap();
-    let mut decoded = Vec::new();
-    decode_recording(
-        &bag_path,
-        None,
-        &RecordingConfig::default(),
-        &DecodeConfig::default(),
-        |s| {
-            decoded.push(s);
-            Ok(())
-        },
-    )
-    .unwrap();
+    let (_, decoded) = decode_all(&bag_path);
     Drive {
         truth: truth::read_points(&points_path).unwrap(),
         scan_rows: truth::read_scans(&scans_path).unwrap(),

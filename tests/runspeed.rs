@@ -10,8 +10,8 @@ use labeler::recording::{self, Recording};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::common::lanelet;
 use crate::common::recording::write_metadata;
+use crate::common::{lanelet, random_quads};
 
 /// Random quads (some do-not-care, overlapping the road ones) and a long road, as in the map
 /// geometry tests.
@@ -23,21 +23,7 @@ fn random_map(seed: u64) -> RoadMap {
         vec![[-90.0, 3.5], [40.0, 10.0], [110.0, 3.5]],
         vec![[-90.0, 0.0], [40.0, 6.5], [110.0, 0.0]],
     )];
-    for k in 0..40 {
-        let (x, y) = (
-            rng.random_range(-80.0..100.0),
-            rng.random_range(-80.0..100.0),
-        );
-        let (w, h) = (rng.random_range(2.0..15.0), rng.random_range(2.0..15.0));
-        let left = vec![[x, y + h], [x + w, y + h + rng.random_range(-1.0..1.0)]];
-        let right = vec![[x, y], [x + w, y + rng.random_range(-1.0..1.0)]];
-        let class = if k % 4 == 0 {
-            Class::DontCare
-        } else {
-            Class::Road
-        };
-        feats.push(lanelet(format!("quad {k}"), class, left, right));
-    }
+    feats.extend(random_quads(&mut rng, 4));
     RoadMap::build(&feats).unwrap()
 }
 

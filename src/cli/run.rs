@@ -120,11 +120,13 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     }
     let mut exports: Vec<Export> = args.export.clone();
     for e in &cfg.dataset.exports {
-        exports.push(Export::parse(e).ok_or_else(|| {
-            UsageError(format!(
-                "[dataset] exports: unknown export {e:?} (kitti, las)"
-            ))
-        })?);
+        exports.push(
+            <Export as clap::ValueEnum>::from_str(e, false).map_err(|_| {
+                UsageError(format!(
+                    "[dataset] exports: unknown export {e:?} (kitti, las)"
+                ))
+            })?,
+        );
     }
     exports.sort();
     exports.dedup();

@@ -27,17 +27,6 @@ pub enum Export {
     Las,
 }
 
-impl Export {
-    /// Parse a `[dataset] exports` entry.
-    pub fn parse(name: &str) -> Option<Export> {
-        match name {
-            "kitti" => Some(Export::Kitti),
-            "las" => Some(Export::Las),
-            _ => None,
-        }
-    }
-}
-
 /// A per-scan file that could not be written.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

@@ -8,10 +8,8 @@ pub mod traffic;
 
 use std::path::{Path, PathBuf};
 
-use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Float64Type};
+use arrow_array::types::Float64Type;
 use arrow_array::RecordBatch;
-use arrow_schema::DataType;
 use assert_cmd::Command;
 use labeler::map::{Class, MetricFeature, MetricShape};
 use serde_json::Value;
@@ -109,17 +107,55 @@ pub fn lanelet(
     }
 }
 
-/// A floating-point Parquet/Arrow column (f64 or f32) as f64.
+/// Every rotation of a recording, decoded with the default settings, and the summary.
+pub fn decode_all(
+    path: &Path,
+) -> (
+    labeler::pipeline::DecodeSummary,
+    Vec<labeler::sensor::velodyne::Scan>,
+) {
+    let mut scans = Vec::new();
+    let summary = labeler::pipeline::decode_recording(
+        path,
+        None,
+        &labeler::recording::RecordingConfig::default(),
+        &labeler::sensor::velodyne::DecodeConfig::default(),
+        |s| {
+            scans.push(s);
+            Ok(())
+        },
+    )
+    .unwrap();
+    (summary, scans)
+}
+
+/// 40 random quadrilateral lanelets over [-80, 100]² m (2–15 m sides, ends skewed by up to
+/// 1 m), every `dont_care_every`-th one do-not-care, the rest road.
+pub fn random_quads(rng: &mut impl rand::Rng, dont_care_every: usize) -> Vec<MetricFeature> {
+    (0..40)
+        .map(|k| {
+            let (x, y) = (
+                rng.random_range(-80.0..100.0),
+                rng.random_range(-80.0..100.0),
+            );
+            let (w, h) = (rng.random_range(2.0..15.0), rng.random_range(2.0..15.0));
+            let left = vec![[x, y + h], [x + w, y + h + rng.random_range(-1.0..1.0)]];
+            let right = vec![[x, y], [x + w, y + rng.random_range(-1.0..1.0)]];
+            let class = if k % dont_care_every == 0 {
+                Class::DontCare
+            } else {
+                Class::Road
+            };
+            lanelet(format!("quad {k}"), class, left, right)
+        })
+        .collect()
+}
+
+/// A numeric Parquet/Arrow column as f64 (through the truth reader's converter).
 pub fn column_f64(b: &RecordBatch, name: &str) -> Vec<f64> {
     let c = b.column_by_name(name).unwrap();
-    match c.data_type() {
-        DataType::Float64 => c.as_primitive::<Float64Type>().values().to_vec(),
-        DataType::Float32 => c
-            .as_primitive::<Float32Type>()
-            .values()
-            .iter()
-            .map(|&v| f64::from(v))
-            .collect(),
-        other => panic!("column {name} is {other}, not a float"),
-    }
+    labeler::sim::truth::column_as::<Float64Type>(c.as_ref())
+        .unwrap_or_else(|| panic!("column {name} is {}, not numeric", c.data_type()))
+        .values()
+        .to_vec()
 }

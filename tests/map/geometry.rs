@@ -7,7 +7,7 @@ use labeler::map::{Class, MetricFeature, MetricShape, RoadMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::common::lanelet;
+use crate::common::{lanelet, random_quads};
 
 fn line(a: [f64; 2], b: [f64; 2], n: usize) -> Vec<[f64; 2]> {
     (0..=n)
@@ -170,21 +170,7 @@ fn rtree_matches_brute_force() {
         f.id = format!("{} shifted", f.id);
         f
     }));
-    for k in 0..40 {
-        let (x, y) = (
-            rng.random_range(-80.0..100.0),
-            rng.random_range(-80.0..100.0),
-        );
-        let (w, h) = (rng.random_range(2.0..15.0), rng.random_range(2.0..15.0));
-        let left = vec![[x, y + h], [x + w, y + h + rng.random_range(-1.0..1.0)]];
-        let right = vec![[x, y], [x + w, y + rng.random_range(-1.0..1.0)]];
-        let class = if k % 5 == 0 {
-            Class::DontCare
-        } else {
-            Class::Road
-        };
-        feats.push(lanelet(format!("quad {k}"), class, left, right));
-    }
+    feats.extend(random_quads(&mut rng, 5));
     let map = RoadMap::build(&feats).unwrap();
     let edges: Vec<_> = map.road_edges().collect();
     assert!(edges.len() > 100);

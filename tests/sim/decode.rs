@@ -7,13 +7,11 @@ use std::io::Cursor;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Int64Type, UInt8Type};
-use labeler::pipeline::decode_recording;
-use labeler::recording::RecordingConfig;
-use labeler::sensor::velodyne::{DecodeConfig, Point, Scan};
+use labeler::sensor::velodyne::Point;
 use labeler::sim::{self, lidar::VLP32C_LASERS_DEG, SimConfig};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use crate::common::column_f64;
+use crate::common::{column_f64, decode_all};
 
 struct Truth {
     laser: u8,
@@ -42,18 +40,7 @@ fn decoded_simulated_bag_matches_truth() {
     let bag_path = dir.path().join("drive.mcap");
     std::fs::write(&bag_path, bag.into_inner()).unwrap();
 
-    let mut decoded: Vec<Scan> = Vec::new();
-    let report = decode_recording(
-        &bag_path,
-        None,
-        &RecordingConfig::default(),
-        &DecodeConfig::default(),
-        |s| {
-            decoded.push(s);
-            Ok(())
-        },
-    )
-    .unwrap();
+    let (report, decoded) = decode_all(&bag_path);
     assert_eq!(report.model, "VLP-32C");
     assert_eq!(report.return_mode, "strongest");
     assert_eq!(report.packets, summary.packets);
