@@ -4,7 +4,7 @@
 
 use std::io::Cursor;
 
-use labeler::ground::{segment_scan, GroundConfig};
+use labeler::ground::{segment_scan, GroundConfig, GroundMethod};
 use labeler::sensor::velodyne::{DecodeConfig, RangeImage, Scan};
 use labeler::sim::truth::{self, CLASS_OBSTACLE, CLASS_OTHER_GROUND, CLASS_ROAD};
 use labeler::sim::{self, SimConfig};
@@ -126,6 +126,15 @@ fn ground_detection_meets_the_issue_targets_on_simulated_truth() {
         "precision {}",
         m_default.precision
     );
+    // Patchwork++ with its published defaults holds the same targets.
+    eprintln!("-- Patchwork++:");
+    let pw = GroundConfig {
+        method: GroundMethod::Patchwork,
+        ..GroundConfig::default()
+    };
+    let m_pw = evaluate(&d, &pw);
+    assert!(m_pw.recall_road >= 0.98, "road recall {}", m_pw.recall_road);
+    assert!(m_pw.precision >= 0.95, "precision {}", m_pw.precision);
 }
 
 struct Metrics {
@@ -294,24 +303,29 @@ fn ground_command_uses_pcd_rings() {
         .collect();
     let pcd = dir.path().join("scene.pcd");
     labeler::dataset::pcd::write_scan_pcd(&pcd, &cloud).unwrap();
-    let out = dir.path().join("scene.npy");
-    labeler()
-        .args(["ground", "--sensor-height", "1.73", "--cols", "1000"])
-        .arg(&pcd)
-        .arg("--out")
-        .arg(&out)
-        .assert()
-        .success();
-    let flags = npy_u8(&std::fs::read(&out).unwrap(), pts.len());
-    let (wrong_ground, wrong_wall, ground_n) = scene_errors(&pts, &is_ground, &flags);
-    eprintln!(
-        "pcd scene: {ground_n} ground, {wrong_ground} missed, {wrong_wall} wall points flagged"
-    );
-    assert!(
-        wrong_ground * 100 <= ground_n,
-        "{wrong_ground} of {ground_n}"
-    );
-    assert_eq!(wrong_wall, 0);
+    // Both methods: Patchwork++ (the default for clouds) and Chu's walk over the PCD's rings.
+    for method in ["patchwork", "chu"] {
+        let out = dir.path().join(format!("scene_{method}.npy"));
+        labeler()
+            .args(["ground", "--sensor-height", "1.73", "--cols", "1000"])
+            .args(["--method", method])
+            .arg(&pcd)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success();
+        let flags = npy_u8(&std::fs::read(&out).unwrap(), pts.len());
+        let (wrong_ground, wrong_wall, ground_n) = scene_errors(&pts, &is_ground, &flags);
+        eprintln!(
+            "pcd scene, {method}: {ground_n} ground, {wrong_ground} missed, {wrong_wall} wall \
+             points flagged"
+        );
+        assert!(
+            wrong_ground * 100 <= ground_n,
+            "{method}: {wrong_ground} of {ground_n}"
+        );
+        assert_eq!(wrong_wall, 0, "{method}");
+    }
 }
 
 #[test]
@@ -358,6 +372,29 @@ fn ground_command_flags_a_kitti_bin_in_input_order() {
     let frac = v["ground_fraction"].as_f64().unwrap();
     let expect = flags.iter().filter(|&&f| f == 1).count() as f64 / flags.len() as f64;
     assert!((frac - expect).abs() < 1e-9, "{frac} vs {expect}");
+    // Chu's walk: the scene is stored laser by laser, so its rows come from the point order.
+    let v = crate::common::ok_json(
+        labeler()
+            .args([
+                "ground",
+                "--json",
+                "--method",
+                "chu",
+                "--sensor-height",
+                "1.73",
+            ])
+            .arg(&bin)
+            .arg("--out")
+            .arg(&out),
+    );
+    assert_eq!(v["rows"], "point-order", "{v}");
+    let flags = npy_u8(&std::fs::read(&out).unwrap(), pts.len());
+    let (wrong_ground, wrong_wall, ground_n) = scene_errors(&pts, &is_ground, &flags);
+    assert!(
+        wrong_ground * 100 <= ground_n,
+        "chu: {wrong_ground} of {ground_n} ground points missed"
+    );
+    assert_eq!(wrong_wall, 0, "chu");
 }
 
 #[test]

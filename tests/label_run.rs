@@ -170,6 +170,23 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
         "road-surface ground recall {road_recall}"
     );
     assert!(precision >= 0.95, "ground precision {precision}");
+    // Both ground methods are reported; the dataset's (Chu's, the default for runs) agrees
+    // with the labels' own ground scores, and Patchwork++ holds the same targets.
+    let gm = e["ground_methods"].as_array().unwrap();
+    assert_eq!(gm.len(), 2);
+    assert_eq!(gm[0]["method"], "chu");
+    assert_eq!(gm[0]["all"], e["ground"]["all"]);
+    assert_eq!(gm[1]["method"], "patchwork");
+    assert!(
+        gm[1]["road_surface_recall"].as_f64().unwrap() >= 0.98,
+        "{}",
+        gm[1]
+    );
+    assert!(
+        gm[1]["all"]["precision"].as_f64().unwrap() >= 0.95,
+        "{}",
+        gm[1]
+    );
     for m in e["methods"].as_array().unwrap() {
         let soft = m["labels"]["brier"].as_f64().unwrap();
         let hard = m["labels"]["hard_brier"].as_f64().unwrap();

@@ -85,6 +85,17 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             report.ground.other_ground_recall,
             100.0 * report.ground.ground_as_obstacle
         );
+        for m in &report.ground_methods {
+            let g = &m.scores;
+            println!(
+                "  {:<10} precision {:.4} recall {:.4} F1 {:.4}; road-surface recall {:.4}",
+                m.method.name(),
+                g.all.precision,
+                g.all.recall,
+                g.all.f1,
+                g.road_surface_recall
+            );
+        }
         println!(
             "{:<12} {:>8} {:>10} {:>8} {:>9} {:>8} {:>8} {:>8} {:>11} {:>9}",
             "compensation",

@@ -8,15 +8,24 @@ use serde::Serialize;
 use super::{Ctx, SensorArgs, UsageError};
 use crate::dataset::{npy, pcd};
 use crate::error::Outcome;
-use crate::ground::{self, GroundConfig, GroundFlags};
+use crate::ground::eval::{parse_kitti_bin, segment_cloud, CloudOptions};
+use crate::ground::{
+    self, GroundConfig, GroundMethod, Method, PatchworkState, RowSource, SensorModel,
+    SphericalParams,
+};
 use crate::pipeline;
 use crate::sensor::velodyne::RangeImage;
 
-/// Ground flags (Chu et al. 2017, thresholds in the [ground] config section) for a point cloud:
-/// a KITTI .bin (float32 x, y, z, remission), a PCD (its `ring` field organises the range image
-/// when present, else a spherical projection) or a recording (.mcap, .db3, .pcap: one .npy per
-/// complete rotation, named by rotation index, under --out as a folder). Each .npy holds one
-/// uint8 per input point, in input order (1 = ground).
+/// Ground flags for a point cloud: a KITTI .bin (float32 x, y, z, remission), a PCD, or a
+/// recording (.mcap, .db3, .pcap: one .npy per complete rotation, named by rotation index,
+/// under --out as a folder). Each .npy holds one uint8 per input point, in input order
+/// (1 = ground).
+///
+/// Methods (--method, else `[ground] method`): Patchwork++ (Lee et al. 2022) by default on
+/// clouds, Chu et al. 2017 (the paper's) by default on recordings. For Chu's column walk a
+/// cloud's rows come from its PCD `ring` field, else from the elevation table of --sensor,
+/// else from its point order when it is laser by laser (KITTI), else from a spherical
+/// projection (--rows, --fov-up, --fov-down).
 #[derive(Debug, Args)]
 pub struct GroundArgs {
     /// Point cloud (.bin, .pcd) or recording.
@@ -39,6 +48,9 @@ pub struct GroundArgs {
     /// Sensor origin above the ground under the vehicle, metres (KITTI: 1.73).
     #[arg(long, default_value_t = 1.73)]
     pub sensor_height: f32,
+    /// Ground method, overriding `[ground] method`.
+    #[arg(long, value_enum)]
+    pub method: Option<GroundMethod>,
     #[command(flatten)]
     pub sensor: SensorArgs,
 }
@@ -54,6 +66,9 @@ struct GroundOut {
     ground_fraction: f64,
     /// Segmentation time (organising + segment), milliseconds, over all clouds.
     segment_ms: f64,
+    method: Method,
+    /// How Chu's rows were found for a cloud (null for Patchwork++ and recordings).
+    rows: Option<RowSource>,
     config: GroundConfig,
 }
 
@@ -88,6 +103,7 @@ pub fn run(args: GroundArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .into());
     }
     let cfg = &ctx.config.ground;
+    let choice = args.method.unwrap_or(cfg.method);
     let ext = args
         .file
         .extension()
@@ -98,6 +114,10 @@ pub fn run(args: GroundArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         Some("pcd") => Kind::Pcd,
         _ => Kind::Recording,
     };
+    let method = choice.resolve(match kind {
+        Kind::Recording => Method::Chu,
+        _ => Method::Patchwork,
+    });
     let shown = args.file.display().to_string();
     let mut out = GroundOut {
         input: shown.clone(),
@@ -108,33 +128,63 @@ pub fn run(args: GroundArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         ground_points: 0,
         ground_fraction: 0.0,
         segment_ms: 0.0,
+        method,
+        rows: None,
         config: cfg.clone(),
     };
+    let mut state = PatchworkState::new(&cfg.patchwork);
     let mut outcome = Outcome::Ok;
     match kind {
         Kind::Bin | Kind::Pcd => {
+            let sensor = match args.sensor.sensor.as_deref() {
+                None => None,
+                Some(s) => Some(<SensorModel as clap::ValueEnum>::from_str(s, true).map_err(
+                    |_| {
+                        UsageError(format!(
+                            "--sensor {s:?} for a cloud: expected one of HDL-64E, VLP-32C, \
+                             VLP-16, HDL-32E, OS1-64, OS1-128"
+                        ))
+                    },
+                )?),
+            };
             let bytes =
                 std::fs::read(&args.file).with_context(|| format!("cannot read {shown}"))?;
-            let (xyz, ring) = if matches!(kind, Kind::Bin) {
+            let cloud = if matches!(kind, Kind::Bin) {
                 out.kind = "kitti-bin";
-                (read_kitti_bin(&bytes).with_context(|| shown.clone())?, None)
+                let (xyz, remission) =
+                    parse_kitti_bin(&bytes).map_err(|e| anyhow::anyhow!("{shown}: {e}"))?;
+                Cloud {
+                    xyz,
+                    intensity: Some(remission),
+                    ring: None,
+                }
             } else {
                 out.kind = "pcd";
-                read_pcd_xyz(&bytes).with_context(|| shown.clone())?
+                read_pcd(&bytes).with_context(|| shown.clone())?
+            };
+            let opts = CloudOptions {
+                sensor,
+                cols: args.cols,
+                spherical: SphericalParams {
+                    rows: args.rows,
+                    fov_up_deg: args.fov_up,
+                    fov_down_deg: args.fov_down,
+                },
+                sensor_height_m: args.sensor_height,
             };
             let t0 = Instant::now();
-            let org = match &ring {
-                Some(r) => {
-                    let rows = r.iter().copied().max().map_or(1, |m| m as usize + 1);
-                    ground::ring_image(&xyz, r, rows, args.cols)
-                }
-                None => {
-                    ground::spherical_image(&xyz, args.rows, args.cols, args.fov_up, args.fov_down)
-                }
-            };
-            let flags = ground::segment_organised(cfg, &org, &xyz, args.sensor_height);
+            let (flags, rows) = segment_cloud(
+                cfg,
+                method,
+                &cloud.xyz,
+                cloud.intensity.as_deref(),
+                cloud.ring.as_deref(),
+                &opts,
+                &mut state,
+            );
             out.segment_ms = t0.elapsed().as_secs_f64() * 1e3;
-            npy::write_u8(&args.out, &[flags.points.len()], &flags.points)
+            out.rows = rows;
+            npy::write_u8(&args.out, &[flags.len()], &flags)
                 .with_context(|| format!("cannot write {}", args.out.display()))?;
             count(&mut out, &flags);
         }
@@ -146,7 +196,6 @@ pub fn run(args: GroundArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             let bar = super::progress_bar(None, "rotations", ctx);
             let mut img: Option<RangeImage> = None;
             let mut elapsed = 0.0;
-            let mut written = (0u64, 0u64, 0u64);
             let summary = pipeline::decode_recording(
                 &args.file,
                 None,
@@ -160,22 +209,25 @@ pub fn run(args: GroundArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                     let t0 = Instant::now();
                     let im = img.get_or_insert_with(|| RangeImage::from_scan(&scan, dcfg.columns));
                     im.fill(&scan, dcfg.columns);
-                    let flags = ground::segment_scan(cfg, &scan, im, args.sensor_height);
+                    // Rotations in order: Patchwork++ adapts its thresholds along the drive.
+                    let flags = ground::segment_scan_with(
+                        cfg,
+                        method,
+                        &scan,
+                        im,
+                        args.sensor_height,
+                        &mut state,
+                    );
                     elapsed += t0.elapsed().as_secs_f64() * 1e3;
                     let path = args.out.join(format!("{:06}.npy", scan.index));
                     npy::write_u8(&path, &[flags.points.len()], &flags.points)
                         .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-                    written.0 += 1;
-                    written.1 += flags.points.len() as u64;
-                    written.2 += flags.points.iter().map(|&f| f as u64).sum::<u64>();
+                    count(&mut out, &flags.points);
                     Ok(())
                 },
             )?;
             bar.finish_and_clear();
             out.segment_ms = elapsed;
-            out.clouds = written.0;
-            out.points = written.1;
-            out.ground_points = written.2;
             outcome = Outcome::from_lost(summary.lost());
         }
     }
@@ -196,39 +248,26 @@ pub fn run(args: GroundArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             out.ground_points,
             100.0 * out.ground_fraction
         );
+        println!("method           {}", out.method.name());
         println!("segment time     {:.2} ms", out.segment_ms);
     }
     Ok(outcome)
 }
 
-fn count(out: &mut GroundOut, flags: &GroundFlags) {
+fn count(out: &mut GroundOut, flags: &[u8]) {
     out.clouds += 1;
-    out.points += flags.points.len() as u64;
-    out.ground_points += flags.points.iter().map(|&f| f as u64).sum::<u64>();
+    out.points += flags.len() as u64;
+    out.ground_points += flags.iter().map(|&f| f as u64).sum::<u64>();
 }
 
-/// KITTI velodyne .bin: float32 LE x, y, z, remission per point.
-fn read_kitti_bin(bytes: &[u8]) -> anyhow::Result<Vec<[f32; 3]>> {
-    if !bytes.len().is_multiple_of(16) {
-        anyhow::bail!(
-            "KITTI .bin size {} is not a multiple of 16 bytes (4 float32 per point); \
-             {} trailing bytes",
-            bytes.len(),
-            bytes.len() % 16
-        );
-    }
-    let f = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-    Ok(bytes
-        .chunks_exact(16)
-        .map(|c| [f(&c[0..4]), f(&c[4..8]), f(&c[8..12])])
-        .collect())
+struct Cloud {
+    xyz: Vec<[f32; 3]>,
+    /// On 0–1 (PCD intensities above 1 are taken as 8-bit and divided by 255).
+    intensity: Option<Vec<f32>>,
+    ring: Option<Vec<u16>>,
 }
 
-/// xyz and, when present, rings re-ranked so 0 is the highest beam (this project's PCDs already
-/// are; ROS velodyne driver clouds number rings from the lowest).
-type Cloud = (Vec<[f32; 3]>, Option<Vec<u16>>);
-
-fn read_pcd_xyz(bytes: &[u8]) -> anyhow::Result<Cloud> {
+fn read_pcd(bytes: &[u8]) -> anyhow::Result<Cloud> {
     let cloud = pcd::read_pcd(bytes)?;
     let col = |n: &str| {
         cloud
@@ -239,54 +278,20 @@ fn read_pcd_xyz(bytes: &[u8]) -> anyhow::Result<Cloud> {
     let xyz: Vec<[f32; 3]> = (0..x.len())
         .map(|i| [x[i] as f32, y[i] as f32, z[i] as f32])
         .collect();
-    let Some(ring) = cloud.column("ring") else {
-        return Ok((xyz, None));
-    };
-    let ring: Vec<u16> = ring.iter().map(|&r| r.clamp(0.0, 1023.0) as u16).collect();
-    Ok((xyz.clone(), Some(rank_rings(&xyz, &ring))))
-}
-
-/// Rings numbered so that 0 is the highest beam: flipped when the mean elevation of ring 0 is
-/// below that of the highest ring number.
-fn rank_rings(xyz: &[[f32; 3]], ring: &[u16]) -> Vec<u16> {
-    let max = ring.iter().copied().max().unwrap_or(0);
-    let mean_elev = |r: u16| {
-        let (mut s, mut n) = (0.0f64, 0u64);
-        for (p, &q) in xyz.iter().zip(ring) {
-            if q == r {
-                let d = (p[0] * p[0] + p[1] * p[1]).sqrt();
-                s += p[2].atan2(d) as f64;
-                n += 1;
-            }
-        }
-        if n == 0 {
-            0.0
+    let intensity = cloud.column("intensity").map(|v| {
+        let scale = if v.iter().any(|&i| i > 1.0) {
+            255.0
         } else {
-            s / n as f64
-        }
-    };
-    if max > 0 && mean_elev(0) < mean_elev(max) {
-        ring.iter().map(|&r| max - r).collect()
-    } else {
-        ring.to_vec()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn rings_are_ranked_from_the_top() {
-        // Ring 0 low (driver convention) → flipped.
-        let xyz = [[10.0, 0.0, -2.0], [10.0, 0.0, 0.5]];
-        assert_eq!(rank_rings(&xyz, &[0, 1]), vec![1, 0]);
-        assert_eq!(rank_rings(&xyz, &[1, 0]), vec![1, 0]);
-    }
-
-    #[test]
-    fn truncated_bin_is_an_error() {
-        assert!(read_kitti_bin(&[0u8; 17]).is_err());
-        assert_eq!(read_kitti_bin(&[0u8; 32]).unwrap().len(), 2);
-    }
+            1.0
+        };
+        v.iter().map(|&i| (i / scale) as f32).collect()
+    });
+    let ring = cloud
+        .column("ring")
+        .map(|r| r.iter().map(|&r| r.clamp(0.0, 1023.0) as u16).collect());
+    Ok(Cloud {
+        xyz,
+        intensity,
+        ring,
+    })
 }

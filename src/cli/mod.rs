@@ -16,6 +16,7 @@ pub mod eval_grids;
 pub mod grid;
 pub mod grids;
 pub mod ground;
+pub mod ground_eval;
 pub mod inspect;
 pub mod map;
 pub mod roadmap;
@@ -75,8 +76,12 @@ pub enum Command {
     Map(map::MapCommand),
     /// Map-derived ground-truth grid (road / not road / do-not-care) around one vehicle pose.
     Grid(grid::GridArgs),
-    /// Ground flags (Chu et al. 2017) for a KITTI .bin, a PCD or a recording, as uint8 .npy.
+    /// Ground flags (Patchwork++ or Chu et al. 2017) for a KITTI .bin, a PCD or a recording,
+    /// as uint8 .npy.
     Ground(ground::GroundArgs),
+    /// Ground segmentation scored on SemanticKITTI-format frames: precision, recall, F1 per
+    /// frame, pooled, by range band and by class, for both methods.
+    GroundEval(ground_eval::GroundEvalArgs),
     /// Simulate a town and a drive: a Lanelet2 map, a ROS 2 bag (MCAP) and per-point truth.
     Simulate(simulate::SimulateArgs),
     /// Print the configuration in effect (or the built-in defaults) as TOML.
@@ -132,6 +137,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Map(cmd) => map::run(cmd, &ctx),
         Command::Grid(args) => grid::run(args, &ctx),
         Command::Ground(args) => ground::run(args, &ctx),
+        Command::GroundEval(args) => ground_eval::run(args, &ctx),
         Command::Simulate(args) => simulate::run(args, &ctx),
         Command::Config(args) => config::run(args, &ctx),
         Command::Classify(cmd) => classify::run(cmd, &ctx),

@@ -111,8 +111,18 @@ pub struct EvalReport {
     pub scans: usize,
     pub matched_points: u64,
     pub unmatched_points: u64,
+    /// Ground detection by the dataset's `[ground] method` (the one its labels used).
     pub ground: GroundScores,
+    /// Both ground methods on the same scans, for comparison.
+    pub ground_methods: Vec<GroundMethodScores>,
     pub methods: Vec<MethodReport>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct GroundMethodScores {
+    pub method: crate::ground::Method,
+    #[serde(flatten)]
+    pub scores: GroundScores,
 }
 
 #[derive(Debug, Serialize)]
@@ -122,6 +132,35 @@ pub struct GroundScores {
     pub other_ground_recall: f64,
     /// Share of true ground points classified as obstacles (the paper assumes none).
     pub ground_as_obstacle: f64,
+}
+
+const GROUND_METHODS: [crate::ground::Method; 2] =
+    [crate::ground::Method::Chu, crate::ground::Method::Patchwork];
+
+impl GroundMetrics {
+    /// One matched point: predicted ground, truth class (0 road surface, 1 other ground).
+    fn add(&mut self, predicted: bool, class: u8) {
+        self.all.add(predicted, class <= 1);
+        if class == 0 {
+            self.road_surface.add(predicted, true);
+        } else if class == 1 {
+            self.other_ground.add(predicted, true);
+        }
+    }
+
+    fn report(&self) -> GroundScores {
+        let truth_ground = self.all.tp + self.all.fn_;
+        GroundScores {
+            all: self.all.scores(),
+            road_surface_recall: self.road_surface.scores().recall,
+            other_ground_recall: self.other_ground.scores().recall,
+            ground_as_obstacle: if truth_ground > 0 {
+                self.all.fn_ as f64 / truth_ground as f64
+            } else {
+                f64::NAN
+            },
+        }
+    }
 }
 
 const METHODS: [Compensation; 3] = [Compensation::Paper, Compensation::Ctrv, Compensation::None];
@@ -209,6 +248,7 @@ pub fn evaluate_against_truth(
     let local = Projector::local(cfg.sim.origin_lat_deg, cfg.sim.origin_lon_deg)?;
 
     let mut ground = GroundMetrics::default();
+    let mut by_method = [GroundMetrics::default(), GroundMetrics::default()];
     let mut acc: Vec<MethodAcc> = vec![MethodAcc::default(); METHODS.len()];
     let (mut matched, mut unmatched, mut scans_done) = (0u64, 0u64, 0usize);
     progress.start(manifest.scans as u64);
@@ -312,6 +352,23 @@ pub fn evaluate_against_truth(
                     return Ok(());
                 }
             };
+            let img = crate::sensor::velodyne::RangeImage::from_scan(&scan, cfg.decode.columns);
+            for (gm, metrics) in GROUND_METHODS.iter().zip(by_method.iter_mut()) {
+                let mut state = crate::ground::PatchworkState::new(&cfg.ground.patchwork);
+                let flags = crate::ground::segment_scan_with(
+                    &cfg.ground,
+                    *gm,
+                    &scan,
+                    &img,
+                    sensor_height_m,
+                    &mut state,
+                );
+                for (k, &f) in flags.points.iter().enumerate() {
+                    if let Some(ti) = m[k] {
+                        metrics.add(f != 0, rows[ti as usize].class);
+                    }
+                }
+            }
             for (mi, method) in METHODS.iter().enumerate() {
                 let setup = LabelSetup {
                     ground: &cfg.ground,
@@ -338,12 +395,7 @@ pub fn evaluate_against_truth(
                     let truth_ground = t.class <= 1;
                     if mi == 0 {
                         matched += 1;
-                        ground.all.add(p.ground, truth_ground);
-                        if t.class == 0 {
-                            ground.road_surface.add(p.ground, true);
-                        } else if t.class == 1 {
-                            ground.other_ground.add(p.ground, true);
-                        }
+                        ground.add(p.ground, t.class);
                     }
                     let (tx, ty) = (t.x_m as f64, t.y_m as f64);
                     let te = affine[0] + affine[1] * tx + affine[2] * ty;
@@ -382,23 +434,20 @@ pub fn evaluate_against_truth(
     }
     progress.finish();
 
-    let g = ground.all.scores();
-    let truth_ground = ground.all.tp + ground.all.fn_;
     let report = EvalReport {
         dataset: dir.display().to_string(),
         scans: scans_done,
         matched_points: matched,
         unmatched_points: unmatched,
-        ground: GroundScores {
-            all: g,
-            road_surface_recall: ground.road_surface.scores().recall,
-            other_ground_recall: ground.other_ground.scores().recall,
-            ground_as_obstacle: if truth_ground > 0 {
-                ground.all.fn_ as f64 / truth_ground as f64
-            } else {
-                f64::NAN
-            },
-        },
+        ground: ground.report(),
+        ground_methods: GROUND_METHODS
+            .iter()
+            .zip(&by_method)
+            .map(|(&method, g)| GroundMethodScores {
+                method,
+                scores: g.report(),
+            })
+            .collect(),
         methods: METHODS
             .iter()
             .zip(acc)

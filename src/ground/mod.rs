@@ -1,27 +1,33 @@
-//! Ground / non-ground per point, after P. Chu, S. Cho, S. Sim, K. Kwak, K. Cho, "A Fast Ground
-//! Segmentation Method for 3D Point Cloud", JIPS 13(3) 2017 (restated in Chu et al., HCIS 9:17,
-//! 2019), over the vertical columns of an organised cloud.
-//!
-//! Each column is walked from the lowest beam upwards (nearest to farthest on flat ground).
-//! While in ground, a *threshold point* ends the ground run; it is decided from three features:
-//! the gradient (slope angle) between consecutive points, *lost threshold points* (a run of
-//! missing returns before the point) and an abnormal jump of the sensor-to-point distance.
-//! After a threshold point, a *start-ground point* is the first point whose height differs
-//! from the last ground point by at most `start_ground_height_m` and that does not climb the
-//! previous point's face; ground resumes there.
-//!
-//! Lost points and distance jumps make a point *suspect* rather than an obstacle outright: the
-//! point is ground only if it passes the start-ground test against the last ground point. The
-//! gradient feature is decisive. See GROUND.md / the notes for measurements.
+//! Ground / non-ground per point. Two methods: Chu et al. 2017, the paper's detector, a walk up
+//! each vertical column of an organised cloud ([`chu`]); and Patchwork++ (Lee et al. 2022),
+//! region-wise plane fitting on a concentric zone model ([`patchwork`]). Clouds without rings
+//! are organised by [`organise`]; [`eval`] scores either method on SemanticKITTI frames.
+
+pub mod chu;
+pub mod eval;
+pub mod organise;
+pub mod patchwork;
+
+pub use chu::segment;
+pub use organise::{
+    organise_cloud, rank_rings, ring_image, rings_from_order, rings_from_table, spherical_image,
+    Organised, RowSource, SensorModel, SphericalParams,
+};
+pub use patchwork::{PatchworkConfig, PatchworkState};
 
 use serde::{Deserialize, Serialize};
 
 use crate::sensor::velodyne::{RangeImage, Scan, CHANNELS, NO_POINT};
+use organise::cells_from_image;
 
 /// `[ground]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GroundConfig {
+    /// Method: "chu" (Chu et al. 2017, the paper's), "patchwork" (Patchwork++) or "auto":
+    /// Patchwork++ for `labeler ground` and `ground-eval` on clouds, Chu for recordings and
+    /// `labeler run`. Default "auto".
+    pub method: GroundMethod,
     /// Gradient (slope angle) between consecutive points of a column above which the upper one
     /// is a threshold point, degrees (0–60). Default 10.
     pub max_slope_deg: f32,
@@ -50,11 +56,59 @@ pub struct GroundConfig {
     /// the ground point just below it (horizontal distances within this, metres), that point
     /// is the face's foot and is not ground either. 0 disables. Default 0.15.
     pub face_foot_m: f32,
+    /// Robustness on dense sensors: the gradient is taken from the latest ground point at
+    /// least this much nearer (horizontally) than the point, not from the previous point,
+    /// so that range noise over the few centimetres between neighbouring lasers of a dense
+    /// sensor (HDL-64E, OS1-128) is not read as a slope; metres (0–2, 0 = the paper's
+    /// point-to-point gradient). Sparse sensors are hardly affected: VLP-32C lasers are
+    /// farther apart than this on the ground. Default 0.25.
+    pub gradient_baseline_m: f32,
+    /// Patchwork++ parameters.
+    pub patchwork: PatchworkConfig,
+}
+
+/// `[ground] method`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum GroundMethod {
+    #[default]
+    Auto,
+    Chu,
+    Patchwork,
+}
+
+impl GroundMethod {
+    /// The method to run where "auto" means `auto`.
+    pub fn resolve(self, auto: Method) -> Method {
+        match self {
+            GroundMethod::Auto => auto,
+            GroundMethod::Chu => Method::Chu,
+            GroundMethod::Patchwork => Method::Patchwork,
+        }
+    }
+}
+
+/// A ground method to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    Chu,
+    Patchwork,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Chu => "chu",
+            Method::Patchwork => "patchwork",
+        }
+    }
 }
 
 impl Default for GroundConfig {
     fn default() -> Self {
         GroundConfig {
+            method: GroundMethod::Auto,
             max_slope_deg: 10.0,
             lost_points: 2,
             distance_jump_m: 5.0,
@@ -63,6 +117,8 @@ impl Default for GroundConfig {
             same_surface_m: 0.2,
             sensor_ground_reference: true,
             face_foot_m: 0.15,
+            gradient_baseline_m: 0.25,
+            patchwork: PatchworkConfig::default(),
         }
     }
 }
@@ -76,6 +132,7 @@ impl GroundConfig {
             self.start_ground_slope_deg,
             self.same_surface_m,
             self.face_foot_m,
+            self.gradient_baseline_m,
         ]
         .iter()
         .all(|v| v.is_finite());
@@ -115,13 +172,19 @@ impl GroundConfig {
                 self.face_foot_m
             ));
         }
+        if !(0.0..=2.0).contains(&self.gradient_baseline_m) {
+            return Err(format!(
+                "gradient_baseline_m must be in 0–2, found {}",
+                self.gradient_baseline_m
+            ));
+        }
         if self.same_surface_m < 0.0 {
             return Err(format!(
                 "same_surface_m must be ≥ 0, found {}",
                 self.same_surface_m
             ));
         }
-        Ok(())
+        self.patchwork.validate()
     }
 }
 
@@ -130,116 +193,6 @@ impl GroundConfig {
 pub struct GroundFlags {
     pub cells: Vec<u8>,
     pub points: Vec<u8>,
-}
-
-/// A cloud organised into a range image by spherical projection.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Organised {
-    pub rows: usize,
-    pub cols: usize,
-    /// Per cell (row-major): the winning point's xyz, [0; 3] when empty.
-    pub xyz: Vec<[f32; 3]>,
-    pub valid: Vec<bool>,
-    /// Per cell: index of the point shown there, or [`NO_POINT`].
-    pub cell_point: Vec<u32>,
-    /// Per input point: its cell (row-major index), whether or not it won it.
-    pub point_cell: Vec<u32>,
-}
-
-/// Per-cell ground flags of an organised cloud: rows (row 0 = highest beam) × cols, xyz in the
-/// sensor frame (m, z up), valid[i] false for empty cells. Returns one u8 per cell (1 ground,
-/// 0 not ground or invalid). `sensor_height_m`: sensor origin above the ground under the
-/// vehicle (used where the method needs a first ground reference).
-pub fn segment(
-    cfg: &GroundConfig,
-    rows: usize,
-    cols: usize,
-    xyz: &[[f32; 3]],
-    valid: &[bool],
-    sensor_height_m: f32,
-    out: &mut Vec<u8>,
-) {
-    let cells = rows * cols;
-    out.clear();
-    out.resize(cells, 0);
-    if xyz.len() < cells || valid.len() < cells {
-        return;
-    }
-    let tan_slope = cfg.max_slope_deg.to_radians().tan();
-    let tan_start = cfg.start_ground_slope_deg.to_radians().tan();
-    let h_start = cfg.start_ground_height_m;
-    let jump = cfg.distance_jump_m;
-    let lost = cfg.lost_points;
-    let sensor_ref = cfg.sensor_ground_reference;
-    let face_foot = cfg.face_foot_m;
-    for c in 0..cols {
-        // The ground under the sensor is the first reference (previous point and last ground).
-        let (mut prev_d, mut prev_z) = (0.0f32, -sensor_height_m);
-        let (mut ground_d, mut ground_z) = (0.0f32, -sensor_height_m);
-        let mut in_ground = true;
-        let mut missing = 0u32;
-        // Cell of the previous valid point when it was flagged ground.
-        let mut prev_ground_cell: Option<usize> = None;
-        for r in (0..rows).rev() {
-            let i = r * cols + c;
-            if !valid[i] {
-                missing += 1;
-                continue;
-            }
-            let [x, y, z] = xyz[i];
-            let d = (x * x + y * y).sqrt();
-            let dd = d - prev_d;
-            let dz = z - prev_z;
-            // Start-ground: near the last ground height, and not climbing the previous
-            // point's face (rising from it no steeper than the slope threshold).
-            let near_ground = (z - ground_z).abs() <= h_start + tan_start * (d - ground_d).max(0.0)
-                || (sensor_ref && (z + sensor_height_m).abs() <= h_start);
-            let start_ground = near_ground && dz <= tan_slope * dd.max(0.0);
-            let is_ground = if in_ground {
-                // Gradient: a steeper-than-threshold step, or a point no farther out than the
-                // previous one (vertical face, overhang), ends the ground run.
-                let threshold = dd <= 0.0 || dz.abs() > tan_slope * dd;
-                if threshold && dz > 0.0 && dd.abs() <= face_foot {
-                    if let Some(k) = prev_ground_cell {
-                        out[k] = 0;
-                    }
-                }
-                // Lost returns or a distance jump hide what lies between: re-qualify.
-                let suspect = missing >= lost || dd > jump;
-                !threshold && (!suspect || start_ground)
-            } else {
-                start_ground
-            };
-            if is_ground {
-                out[i] = 1;
-                ground_d = d;
-                ground_z = z;
-                prev_ground_cell = Some(i);
-            } else {
-                prev_ground_cell = None;
-            }
-            in_ground = is_ground;
-            prev_d = d;
-            prev_z = z;
-            missing = 0;
-        }
-    }
-}
-
-/// Scratch buffers for [`segment_scan`], reused between scans.
-fn cells_from_image(img: &RangeImage, xyz: &mut Vec<[f32; 3]>, valid: &mut Vec<bool>) {
-    let nc = CHANNELS.len();
-    let cells = img.rows * img.cols;
-    xyz.clear();
-    valid.clear();
-    xyz.reserve(cells);
-    valid.reserve(cells);
-    for px in img.data.chunks_exact(nc).take(cells) {
-        xyz.push([px[0], px[1], px[2]]);
-        valid.push(px[7] > 0.5);
-    }
-    xyz.resize(cells, [0.0; 3]);
-    valid.resize(cells, false);
 }
 
 /// Per-point flags from per-cell flags. A point that won its cell takes the cell's flag; one
@@ -273,24 +226,57 @@ fn point_flags(
 /// [`segment`] on a decoder [`RangeImage`] (channels x_m, y_m, z_m, valid) of `scan`, plus
 /// per-point flags for every point of the scan (same order as `scan.points`; a point that lost
 /// its cell takes the winner's flag when on the same surface, see `same_surface_m`).
+///
+/// The method is `[ground] method`, Chu's where that is "auto"; Patchwork++ runs on the
+/// image's cells with a fresh state per scan, so that scans label alike in any order.
 pub fn segment_scan(
     cfg: &GroundConfig,
     scan: &Scan,
     img: &RangeImage,
     sensor_height_m: f32,
 ) -> GroundFlags {
+    let method = cfg.method.resolve(Method::Chu);
+    let mut state = PatchworkState::new(&cfg.patchwork);
+    segment_scan_with(cfg, method, scan, img, sensor_height_m, &mut state)
+}
+
+/// [`segment_scan`] by a given method, Patchwork++'s adaptive thresholds carried in `state`.
+pub fn segment_scan_with(
+    cfg: &GroundConfig,
+    method: Method,
+    scan: &Scan,
+    img: &RangeImage,
+    sensor_height_m: f32,
+    state: &mut PatchworkState,
+) -> GroundFlags {
     let (mut xyz, mut valid) = (Vec::new(), Vec::new());
     cells_from_image(img, &mut xyz, &mut valid);
     let mut flags = GroundFlags::default();
-    segment(
-        cfg,
-        img.rows,
-        img.cols,
-        &xyz,
-        &valid,
-        sensor_height_m,
-        &mut flags.cells,
-    );
+    match method {
+        Method::Chu => segment(
+            cfg,
+            img.rows,
+            img.cols,
+            &xyz,
+            &valid,
+            sensor_height_m,
+            &mut flags.cells,
+        ),
+        Method::Patchwork => {
+            // Velodyne intensities are 8-bit; Patchwork++'s noise threshold is on 0–1.
+            let nc = CHANNELS.len();
+            let intensity: Vec<f32> = img.data.chunks_exact(nc).map(|px| px[3] / 255.0).collect();
+            patchwork::segment(
+                &cfg.patchwork,
+                &xyz,
+                Some(&valid),
+                Some(&intensity),
+                sensor_height_m,
+                state,
+                &mut flags.cells,
+            );
+        }
+    }
     let cols = img.cols;
     point_flags(
         &flags.cells,
@@ -304,57 +290,7 @@ pub fn segment_scan(
     );
     flags
 }
-
-/// Spherical projection for clouds without rings (KITTI .bin, PCD without ring): row 0 at
-/// `fov_up_deg`, the last row at `fov_down_deg` (points outside are clamped to the first or
-/// last row, as RangeNet++ does); column 0 at azimuth 180° (behind), growing clockwise seen
-/// from above so that forward (+x) is the middle column. The nearest point wins a cell.
-pub fn spherical_image(
-    xyz: &[[f32; 3]],
-    rows: usize,
-    cols: usize,
-    fov_up_deg: f32,
-    fov_down_deg: f32,
-) -> Organised {
-    let rows = rows.max(1);
-    let cols = cols.max(1);
-    let cells = rows * cols;
-    let mut o = Organised {
-        rows,
-        cols,
-        xyz: vec![[0.0; 3]; cells],
-        valid: vec![false; cells],
-        cell_point: vec![NO_POINT; cells],
-        point_cell: Vec::with_capacity(xyz.len()),
-    };
-    let up = fov_up_deg.to_radians();
-    let fov = (fov_up_deg - fov_down_deg).to_radians();
-    let mut best_range = vec![f32::INFINITY; cells];
-    for (i, p) in xyz.iter().enumerate() {
-        let range = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-        if !range.is_finite() || range <= 0.0 || fov <= 0.0 {
-            o.point_cell.push(NO_POINT);
-            continue;
-        }
-        let pitch = (p[2] / range).asin();
-        let yaw = p[1].atan2(p[0]);
-        let v = (up - pitch) / fov * rows as f32;
-        let u = 0.5 * (1.0 - yaw / std::f32::consts::PI) * cols as f32;
-        let row = (v.max(0.0) as usize).min(rows - 1);
-        let col = (u.max(0.0) as usize).min(cols - 1);
-        let cell = row * cols + col;
-        o.point_cell.push(cell as u32);
-        if range < best_range[cell] {
-            best_range[cell] = range;
-            o.cell_point[cell] = i as u32;
-            o.xyz[cell] = *p;
-            o.valid[cell] = true;
-        }
-    }
-    o
-}
-
-/// Per-point flags of a cloud organised by [`spherical_image`] (or by rings, as long as
+/// Chu's per-point flags of a cloud organised by [`spherical_image`] (or by rings, as long as
 /// `cell_point`/`point_cell` are filled), one u8 per input point in input order.
 pub fn segment_organised(
     cfg: &GroundConfig,
@@ -383,389 +319,9 @@ pub fn segment_organised(
     flags
 }
 
-/// Organise a cloud with rings (`ring[i]` = row, 0 = highest beam) into `cols` azimuth
-/// columns (column 0 at azimuth 180°, clockwise, as [`spherical_image`]); the nearest point
-/// wins a cell.
-pub fn ring_image(xyz: &[[f32; 3]], ring: &[u16], rows: usize, cols: usize) -> Organised {
-    let rows = rows.max(1);
-    let cols = cols.max(1);
-    let cells = rows * cols;
-    let mut o = Organised {
-        rows,
-        cols,
-        xyz: vec![[0.0; 3]; cells],
-        valid: vec![false; cells],
-        cell_point: vec![NO_POINT; cells],
-        point_cell: Vec::with_capacity(xyz.len()),
-    };
-    let mut best_range = vec![f32::INFINITY; cells];
-    for (i, (p, &r)) in xyz.iter().zip(ring).enumerate() {
-        let range = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-        if !range.is_finite() || range <= 0.0 {
-            o.point_cell.push(NO_POINT);
-            continue;
-        }
-        let yaw = p[1].atan2(p[0]);
-        let u = 0.5 * (1.0 - yaw / std::f32::consts::PI) * cols as f32;
-        let col = (u.max(0.0) as usize).min(cols - 1);
-        let row = (r as usize).min(rows - 1);
-        let cell = row * cols + col;
-        o.point_cell.push(cell as u32);
-        if range < best_range[cell] {
-            best_range[cell] = range;
-            o.cell_point[cell] = i as u32;
-            o.xyz[cell] = *p;
-            o.valid[cell] = true;
-        }
-    }
-    o
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    const H: f32 = 1.9;
-
-    /// A single-column "sensor" with beams at these elevations (row 0 highest), casting onto a
-    /// profile z(d) given as a closed-form ray/scene intersection by the caller.
-    fn column(
-        elev_deg: &[f32],
-        hit: impl Fn(f32) -> Option<(f32, f32)>,
-    ) -> (Vec<[f32; 3]>, Vec<bool>) {
-        let mut xyz = Vec::new();
-        let mut valid = Vec::new();
-        for &e in elev_deg {
-            match hit(e) {
-                Some((d, z)) => {
-                    xyz.push([d, 0.0, z]);
-                    valid.push(true);
-                }
-                None => {
-                    xyz.push([0.0; 3]);
-                    valid.push(false);
-                }
-            }
-        }
-        (xyz, valid)
-    }
-
-    fn elevations() -> Vec<f32> {
-        // 16 beams from +2° down to -25°, row 0 highest.
-        (0..16).map(|i| 2.0 - 27.0 * i as f32 / 15.0).collect()
-    }
-
-    /// Flat ground at z = -H, a box face at d = box_d from 0 to box_h high (above ground),
-    /// nothing beyond 100 m.
-    fn plane_and_box(e_deg: f32, box_d: f32, box_h: f32) -> Option<(f32, f32)> {
-        let t = e_deg.to_radians().tan();
-        // Box face first: z on the ray at d = box_d.
-        let z_face = t * box_d;
-        if z_face >= -H && z_face <= -H + box_h {
-            return Some((box_d, z_face));
-        }
-        if t < 0.0 {
-            let d = H / -t;
-            if d < box_d {
-                return Some((d, -H));
-            }
-            // Beyond the box: ground behind it (the ray passed above the box top).
-            if d < 100.0 {
-                return Some((d, -H));
-            }
-        }
-        None
-    }
-
-    fn run(xyz: &[[f32; 3]], valid: &[bool]) -> Vec<u8> {
-        let mut out = Vec::new();
-        segment(
-            &GroundConfig::default(),
-            xyz.len(),
-            1,
-            xyz,
-            valid,
-            H,
-            &mut out,
-        );
-        out
-    }
-
-    #[test]
-    fn flat_plane_and_box() {
-        let el = elevations();
-        let (xyz, valid) = column(&el, |e| plane_and_box(e, 15.0, 1.5));
-        let out = run(&xyz, &valid);
-        for i in 0..el.len() {
-            if !valid[i] {
-                assert_eq!(out[i], 0);
-                continue;
-            }
-            // Face hits within start_ground_height_m of the ground cannot be told from it by
-            // gradient or height; only the higher ones must be obstacles.
-            let on_box = xyz[i][0] == 15.0 && xyz[i][2] > -H + 1e-4;
-            if !on_box {
-                assert_eq!(out[i], 1, "ground row {i} {:?}", xyz[i]);
-            } else if xyz[i][2] > -H + 0.2 {
-                assert_eq!(out[i], 0, "box row {i} {:?}", xyz[i]);
-            }
-        }
-        assert!(out.iter().filter(|&&f| f == 0).count() >= 2);
-    }
-
-    #[test]
-    fn ground_resumes_behind_a_low_box() {
-        // A 0.5 m box at 6 m: beams passing over it land on ground far behind.
-        let el = elevations();
-        let (xyz, valid) = column(&el, |e| plane_and_box(e, 6.0, 0.5));
-        let out = run(&xyz, &valid);
-        let behind: Vec<usize> = (0..el.len())
-            .filter(|&i| valid[i] && xyz[i][0] > 6.0)
-            .collect();
-        assert!(!behind.is_empty());
-        for i in behind {
-            assert_eq!(out[i], 1, "ground behind the box, row {i}");
-        }
-        for i in 0..el.len() {
-            if valid[i] && xyz[i][0] == 6.0 && xyz[i][2] > -H + 0.2 {
-                assert_eq!(out[i], 0, "box face, row {i}");
-            }
-        }
-    }
-
-    #[test]
-    fn slope_below_threshold_stays_ground() {
-        // Ground rising at 6° from d = 3 m (below the 10° threshold): z = -H + (d-3)·tan 6°.
-        let s = 6f32.to_radians().tan();
-        let el: Vec<f32> = elevations().into_iter().filter(|&e| e < -1.0).collect();
-        let (xyz, valid) = column(&el, |e| {
-            let t = e.to_radians().tan();
-            // Flat part: d = H / -t when d < 3; ramp: t·d = -H + (d-3)s → d = (-H - 3s)/(t - s).
-            if t < 0.0 && H / -t < 3.0 {
-                return Some((H / -t, -H));
-            }
-            let d = (-H - 3.0 * s) / (t - s);
-            (d > 0.0 && d < 100.0).then(|| (d, -H + (d - 3.0) * s))
-        });
-        let out = run(&xyz, &valid);
-        for i in 0..el.len() {
-            assert_eq!(out[i], valid[i] as u8, "row {i} {:?}", xyz[i]);
-        }
-        // The same ramp at 20° is not ground past its foot.
-        let s = 20f32.to_radians().tan();
-        let (xyz, valid) = column(&el, |e| {
-            let t = e.to_radians().tan();
-            if t < 0.0 && H / -t < 3.0 {
-                return Some((H / -t, -H));
-            }
-            let d = (-H - 3.0 * s) / (t - s);
-            (d > 0.0 && d < 100.0).then(|| (d, -H + (d - 3.0) * s))
-        });
-        let out = run(&xyz, &valid);
-        let steep: Vec<usize> = (0..el.len())
-            .filter(|&i| valid[i] && xyz[i][2] > -H + 0.5)
-            .collect();
-        assert!(!steep.is_empty());
-        for i in steep {
-            assert_eq!(out[i], 0, "steep ramp, row {i}");
-        }
-    }
-
-    #[test]
-    fn curb_step() {
-        // Road at -H up to 8 m, a vertical curb face, sidewalk 0.12 m higher beyond.
-        let curb = 0.12;
-        let el = elevations();
-        let hit = |e: f32| {
-            let t = e.to_radians().tan();
-            if t >= 0.0 {
-                return None;
-            }
-            let d = H / -t;
-            if d < 8.0 {
-                return Some((d, -H));
-            }
-            let z = t * 8.0;
-            if z <= -H + curb {
-                return Some((8.0, z));
-            }
-            Some(((H - curb) / -t, -H + curb))
-        };
-        let (xyz, valid) = column(&el, hit);
-        let out = run(&xyz, &valid);
-        // Road is ground; the first point past the step is its threshold point, and the
-        // sidewalk resumes as ground after it (the step is below start_ground_height_m).
-        let mut sidewalk = 0;
-        for i in (0..el.len()).rev() {
-            if !valid[i] {
-                continue;
-            }
-            if (xyz[i][2] + H).abs() < 1e-4 {
-                assert_eq!(out[i], 1, "road row {i} {:?}", xyz[i]);
-            } else if (xyz[i][2] + H - curb).abs() < 1e-4 {
-                sidewalk += 1;
-                if sidewalk > 1 {
-                    assert_eq!(out[i], 1, "sidewalk row {i} {:?}", xyz[i]);
-                }
-            }
-        }
-        assert!(sidewalk >= 3, "{sidewalk} sidewalk points");
-        // A 0.4 m step (a wall foot) is not ground beyond.
-        let wall = 0.4;
-        let (xyz, valid) = column(&el, |e| {
-            let t = e.to_radians().tan();
-            if t >= 0.0 {
-                return None;
-            }
-            let d = H / -t;
-            if d < 8.0 {
-                return Some((d, -H));
-            }
-            let z = t * 8.0;
-            if z <= -H + wall {
-                return Some((8.0, z));
-            }
-            Some(((H - wall) / -t, -H + wall))
-        });
-        let out = run(&xyz, &valid);
-        for i in 0..el.len() {
-            if valid[i] && xyz[i][2] > -H + 0.05 {
-                assert_eq!(out[i], 0, "above the 0.4 m step, row {i} {:?}", xyz[i]);
-            }
-        }
-    }
-
-    #[test]
-    fn lost_points_require_start_ground() {
-        let el = elevations();
-        // Flat ground, with beams 4–6 (counted from the bottom) lost; the next point is 1 m
-        // higher (an obstacle top seen across the gap): not ground, though its gradient over
-        // the long gap is small.
-        let n = el.len();
-        let (mut xyz, mut valid) = column(&el, |e| plane_and_box(e, 1e9, 0.0));
-        for k in 4..7 {
-            valid[n - 1 - k] = false;
-        }
-        let up = n - 1 - 7;
-        assert!(valid[up]);
-        xyz[up][2] += 1.0;
-        xyz[up][0] += 40.0;
-        let out = run(&xyz, &valid);
-        assert_eq!(out[up], 0, "suspect point 1 m above the last ground");
-        // Without the raise, the point after the gap is ground again.
-        let (mut xyz, mut valid) = column(&el, |e| plane_and_box(e, 1e9, 0.0));
-        for k in 4..7 {
-            valid[n - 1 - k] = false;
-        }
-        let _ = &mut xyz;
-        let out = run(&xyz, &valid);
-        for i in 0..n {
-            assert_eq!(out[i], valid[i] as u8, "row {i}");
-        }
-    }
-
-    #[test]
-    fn all_invalid_column_and_short_input() {
-        let mut out = vec![7u8; 3];
-        let xyz = vec![[1.0, 0.0, -H]; 8];
-        let valid = vec![false; 8];
-        segment(&GroundConfig::default(), 4, 2, &xyz, &valid, H, &mut out);
-        assert_eq!(out, vec![0; 8]);
-        // Buffers shorter than rows × cols: all zero, no panic.
-        segment(&GroundConfig::default(), 4, 4, &xyz, &valid, H, &mut out);
-        assert_eq!(out, vec![0; 16]);
-    }
-
-    #[test]
-    fn spherical_projection_puts_points_in_their_cells() {
-        // Forward point at 0° elevation → middle column, row at fov_up/(fov) · rows.
-        let pts = [[10.0, 0.0, 0.0], [0.0, -10.0, -1.0], [20.0, 0.0, 0.0]];
-        let o = spherical_image(&pts, 28, 360, 3.0, -25.0);
-        assert_eq!(o.point_cell[0], (3 * 360 + 180) as u32);
-        // Right side (-y) is 90° clockwise from forward: column 270.
-        let c1 = o.point_cell[1] as usize % 360;
-        assert_eq!(c1, 270);
-        // The farther point in the same cell loses it.
-        assert_eq!(o.point_cell[2], o.point_cell[0]);
-        assert_eq!(o.cell_point[o.point_cell[0] as usize], 0);
-    }
-
-    #[test]
-    fn face_foot_is_not_ground() {
-        // Flat ground, a wall at 20 m whose lowest hit is 3 cm above its foot: by gradient and
-        // height that hit looks like ground; the next hit up the same face reveals it.
-        let el = [-4.0f32, -4.8, -5.5, -6.5, -8.0, -12.0, -25.0];
-        let wall_d = 20.0;
-        let mut xyz: Vec<[f32; 3]> = el
-            .iter()
-            .map(|e| {
-                let t = e.to_radians().tan();
-                let d = H / -t;
-                if d < wall_d {
-                    [d, 0.0, -H]
-                } else {
-                    [wall_d, 0.0, t * wall_d]
-                }
-            })
-            .collect();
-        // Beam -5.5° hits the ground at 19.7 m; make the -4.8° beam the wall's foot hit.
-        xyz[1] = [wall_d + 0.01, 0.0, -H + 0.03];
-        let valid = vec![true; el.len()];
-        let out = run(&xyz, &valid);
-        assert_eq!(out[1], 0, "foot of the wall");
-        assert_eq!(out[0], 0, "wall");
-        assert!(out[2..].iter().all(|&f| f == 1), "{out:?}");
-        let paper = GroundConfig {
-            face_foot_m: 0.0,
-            ..Default::default()
-        };
-        let mut out = Vec::new();
-        segment(&paper, el.len(), 1, &xyz, &valid, H, &mut out);
-        assert_eq!(out[1], 1, "without the deviation the foot is ground");
-    }
-
-    #[test]
-    fn sensor_ground_reference_finds_road_beyond_a_raised_verge() {
-        // Road to 10 m, a grass verge rising at 4 % to 0.5 m (ground: gentle), a drop at 30 m
-        // back to road level. Ray-marched profile.
-        let z_of = |d: f32| {
-            if d < 10.0 {
-                -H
-            } else if d < 30.0 {
-                -H + (0.04 * (d - 10.0)).min(0.5)
-            } else {
-                -H
-            }
-        };
-        let el: Vec<f32> = (0..24).map(|i| -0.3 - 0.35 * i as f32).collect();
-        let (xyz, valid) = column(&el, |e| {
-            let t = e.to_radians().tan();
-            let mut d = 0.5f32;
-            while d < 150.0 {
-                if t * d <= z_of(d) {
-                    return Some((d, z_of(d)));
-                }
-                d += 0.002;
-            }
-            None
-        });
-        let beyond: Vec<usize> = (0..el.len())
-            .filter(|&i| valid[i] && xyz[i][0] > 30.5)
-            .collect();
-        assert!(!beyond.is_empty());
-        let out = run(&xyz, &valid);
-        for &i in &beyond {
-            assert_eq!(out[i], 1, "road beyond the verge, row {i} {:?}", xyz[i]);
-        }
-        let paper = GroundConfig {
-            sensor_ground_reference: false,
-            ..Default::default()
-        };
-        let mut out = Vec::new();
-        segment(&paper, el.len(), 1, &xyz, &valid, H, &mut out);
-        // The paper's last ground point is the verge top, 0.5 m above the road beyond.
-        assert_eq!(out[beyond[beyond.len() - 1]], 0, "{out:?}");
-    }
 
     #[test]
     fn validate_rejects_out_of_range() {
