@@ -66,3 +66,79 @@ pub fn process_cpu_s() -> f64 {
     #[cfg(not(unix))]
     0.0
 }
+
+/// Advisory whole-file lock modes for [`lock_file`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LockMode {
+    Shared,
+    Exclusive,
+}
+
+/// Take an advisory lock on a whole file (`flock` on Linux and the BSDs, `LockFileEx` on
+/// Windows, through std), held until `file` is closed: the kernel releases it when its holder
+/// dies, so a killed run never leaves a stale lock. `wait`: block until it is granted;
+/// otherwise `Ok(false)` when another open file holds a conflicting lock.
+pub fn lock_file(file: &File, mode: LockMode, wait: bool) -> io::Result<bool> {
+    use std::fs::TryLockError;
+    let tried = match (mode, wait) {
+        (LockMode::Shared, true) => return file.lock_shared().map(|()| true),
+        (LockMode::Exclusive, true) => return file.lock().map(|()| true),
+        (LockMode::Shared, false) => file.try_lock_shared(),
+        (LockMode::Exclusive, false) => file.try_lock(),
+    };
+    match tried {
+        Ok(()) => Ok(true),
+        Err(TryLockError::WouldBlock) => Ok(false),
+        Err(TryLockError::Error(e)) => Err(e),
+    }
+}
+
+/// Process ids holding an advisory `flock` on the file with this device and inode, from
+/// `/proc/locks` (Linux; empty elsewhere or when it cannot be read). Waiters are not holders.
+pub fn flock_holders(dev: u64, ino: u64) -> Vec<u32> {
+    #[cfg(target_os = "linux")]
+    {
+        // /proc/locks names a device as hex MAJOR:MINOR (glibc's encoding of st_dev).
+        let major = ((dev >> 8) & 0xfff) | ((dev >> 32) & !0xfff);
+        let minor = (dev & 0xff) | ((dev >> 12) & !0xff);
+        let want = format!("{major:02x}:{minor:02x}:{ino}");
+        let text = std::fs::read_to_string("/proc/locks").unwrap_or_default();
+        let mut pids: Vec<u32> = text
+            .lines()
+            .filter_map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                // "1: FLOCK  ADVISORY  WRITE 2432 fe:00:5308755 0 EOF"; waiters have "->".
+                (f.len() >= 6 && f[1] == "FLOCK" && f[5] == want)
+                    .then(|| f[4].parse().ok())
+                    .flatten()
+            })
+            .collect();
+        pids.sort_unstable();
+        pids.dedup();
+        pids
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = (dev, ino);
+        Vec::new()
+    }
+}
+
+/// A process's command line, arguments joined by spaces (None where the OS does not say).
+pub fn process_command(pid: u32) -> Option<String> {
+    #[cfg(target_os = "linux")]
+    {
+        let raw = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+        let args: Vec<String> = raw
+            .split(|b| *b == 0)
+            .filter(|a| !a.is_empty())
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        (!args.is_empty()).then(|| args.join(" "))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = pid;
+        None
+    }
+}

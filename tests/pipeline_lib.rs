@@ -47,6 +47,7 @@ fn run_dataset_labels_a_drive_as_the_binary_does() {
         exports: vec![],
         force: false,
         threads: 2,
+        wait: false,
     };
     let count = Count::default();
     let r = pipeline::run_dataset(&plan, &count).unwrap();

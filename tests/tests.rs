@@ -18,6 +18,7 @@ mod roadmap_sim;
 mod runspeed;
 
 mod dataset {
+    mod concurrent;
     mod pcd;
     mod writers;
 }

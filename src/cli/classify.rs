@@ -68,6 +68,10 @@ pub struct TrainArgs {
     /// Most training points (overrides [classify] max_points).
     #[arg(long)]
     pub max_points: Option<usize>,
+    /// When `labeler run` or `split` is rewriting the dataset (its lock OUT/.NAME.lock is
+    /// held), wait for it to finish instead of failing at once.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -90,6 +94,10 @@ pub struct PredictArgs {
     /// Only the scans of this split (train or val); default every scan.
     #[arg(long)]
     pub split: Option<String>,
+    /// When `labeler run` or `split` is rewriting the dataset (its lock OUT/.NAME.lock is
+    /// held), wait for it to finish instead of failing at once.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 #[derive(Debug, Args)]
@@ -102,9 +110,20 @@ pub struct EvalArgs {
     /// Split to score (train or val).
     #[arg(long, default_value = "val")]
     pub split: String,
+    /// When `labeler run` or `split` is rewriting the dataset (its lock OUT/.NAME.lock is
+    /// held), wait for it to finish instead of failing at once.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 pub fn run(cmd: ClassifyCommand, ctx: &Ctx) -> anyhow::Result<Outcome> {
+    use crate::dataset::lock::Access;
+    // Held while the scans are read: a run cannot swap the dataset away under them.
+    let _lock = match &cmd {
+        ClassifyCommand::Train(a) => super::lock_dataset(&a.dataset, Access::Read, a.wait)?,
+        ClassifyCommand::Predict(a) => super::lock_dataset(&a.dataset, Access::Read, a.wait)?,
+        ClassifyCommand::Eval(a) => super::lock_dataset(&a.dataset, Access::Read, a.wait)?,
+    };
     match cmd {
         ClassifyCommand::Train(a) => train(a, ctx),
         ClassifyCommand::Predict(a) => predict(a, ctx),

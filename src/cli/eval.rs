@@ -35,6 +35,10 @@ pub struct EvalArgs {
     /// Folder of maps.
     #[arg(long, default_value = "maps")]
     pub maps: PathBuf,
+    /// When `labeler run` or `split` is rewriting the dataset (its lock OUT/.NAME.lock is
+    /// held), wait for it to finish instead of failing at once.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 /// The progress bar of an evaluation.
@@ -64,6 +68,7 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         .into());
     }
     let dir = &args.dataset;
+    let _lock = super::lock_dataset(dir, crate::dataset::lock::Access::Read, args.wait)?;
     let bar = Bar(std::cell::RefCell::new(None), ctx.clone());
     let report = evaluate_against_truth(dir, &args.recordings, &args.maps, &bar)?;
     let g = report.ground.all;

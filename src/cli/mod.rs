@@ -138,6 +138,34 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
     }
 }
 
+/// The lock of the dataset folder `dir` for the life of the returned value: `Write` for the
+/// commands that rewrite it, `Read` for those that read it (none when `dir` is not a folder, so
+/// the command reports that itself; none, with a warning, when the lock file cannot be created
+/// beside a dataset on a read-only share). `wait`: block while another process holds it.
+pub fn lock_dataset(
+    dir: &std::path::Path,
+    access: crate::dataset::lock::Access,
+    wait: bool,
+) -> anyhow::Result<Option<crate::dataset::lock::DatasetLock>> {
+    use crate::dataset::lock::{Access, DatasetLock, LockError};
+    if !dir.is_dir() {
+        return Ok(None);
+    }
+    let on_wait = |holder: &str| eprintln!("waiting: {} is in use by {holder}", dir.display());
+    match DatasetLock::acquire(dir, access, wait, &on_wait) {
+        Ok(l) => Ok(Some(l)),
+        Err(LockError::Io { path, source }) if access == Access::Read => {
+            log::warn!(
+                "reading {} without its lock ({}: {source})",
+                dir.display(),
+                path.display()
+            );
+            Ok(None)
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// A progress bar on stderr, hidden when stderr is not a terminal or logs are verbose.
 pub fn progress_bar(len: Option<u64>, what: &str, ctx: &Ctx) -> indicatif::ProgressBar {
     use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};

@@ -25,8 +25,10 @@ use crate::pipeline::{self, RunPlan, RunProgress, RunReport};
 /// scans/*.npy, previews/*.png, grids/*.npy, dataset.parquet, splits/, manifest.json, and
 /// with --export the SemanticKITTI and LAS files. Incremental: recordings whose bytes, map
 /// and settings are unchanged are not relabelled; an interrupted run leaves the previous
-/// dataset intact and resumes. When RECORDINGS is the default and holds no recording, the
-/// built-in sample drive is simulated into recordings/ and maps/ first.
+/// dataset intact and resumes. One writer per dataset: while a run or split holds
+/// OUT/.NAME.lock, a second run fails at once naming the holder's pid and command (or waits
+/// with --wait). When RECORDINGS is the default and holds no recording, the built-in sample
+/// drive is simulated into recordings/ and maps/ first.
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Folder of recordings.
@@ -61,6 +63,10 @@ pub struct RunArgs {
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// When another process is writing or reading OUT/NAME (its lock OUT/.NAME.lock is
+    /// held), wait for it to finish instead of failing at once.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -106,6 +112,9 @@ impl RunProgress for Bars<'_> {
                 b.finish_and_clear();
             }
         }
+    }
+    fn waiting_for_lock(&self, holder: &str) {
+        eprintln!("waiting: the dataset is in use by {holder}");
     }
 }
 
@@ -172,6 +181,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         exports,
         force: args.force,
         threads: args.threads.unwrap_or(0),
+        wait: args.wait,
     };
     let bars = Bars {
         ctx,

@@ -30,10 +30,15 @@ pub struct SplitArgs {
     /// Seed of the tile shuffle.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// When another process is writing or reading the dataset (its lock OUT/.NAME.lock is
+    /// held), wait for it to finish instead of failing at once.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let dir = &args.dataset;
+    let _lock = super::lock_dataset(dir, crate::dataset::lock::Access::Write, args.wait)?;
     let mpath = dir.join("manifest.json");
     let bytes = std::fs::read(&mpath).with_context(|| {
         format!(

@@ -5,6 +5,7 @@ pub mod fanout;
 pub mod kitti;
 pub mod labelled;
 pub mod las;
+pub mod lock;
 pub mod manifest;
 pub mod npy;
 pub mod parquet;

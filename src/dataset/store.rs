@@ -1,11 +1,17 @@
 //! Incremental, atomic dataset folders.
 //!
-//! A run builds `OUT/.NAME.staging/` and swaps it for `OUT/NAME/` only when everything is
+//! A run builds `OUT/.NAME.staging-TAG/` and swaps it for `OUT/NAME/` only when everything is
 //! written, so an interrupted run leaves the previous dataset intact. Each recording's results
 //! are recorded in `state/<recording>.json` with a key (hash of the recording's bytes, its
 //! map's bytes, the settings that affect labels, and the tool version): a recording whose key
 //! is unchanged is not relabelled (its files are hard-linked from the previous dataset, or
 //! kept from the interrupted staging folder, which is how a run resumes).
+//!
+//! The caller holds the dataset's exclusive lock ([`super::lock`]), so the staging folders
+//! beside the dataset belong to no live run. TAG is the hash of the maps and settings, so a
+//! rerun of the same command resumes its own folder; folders of other settings are abandoned
+//! and removed, and inside the resumed folder every file that no finished recording's state
+//! lists (a recording cut off mid-way, an old manifest) is removed before anything is written.
 
 use std::fs;
 use std::io;
@@ -73,6 +79,42 @@ pub struct Store {
     old_dir: PathBuf,
 }
 
+/// `OUT/.NAME.staging-*` (and the untagged `.NAME.staging` of earlier versions).
+fn staging_dirs(out_dir: &Path, name: &str) -> io::Result<Vec<PathBuf>> {
+    let plain = format!(".{name}.staging");
+    let tagged = format!("{plain}-");
+    let mut v = Vec::new();
+    for e in fs::read_dir(out_dir)? {
+        let e = e?;
+        let n = e.file_name().to_string_lossy().into_owned();
+        if (n == plain || n.starts_with(&tagged)) && e.file_type()?.is_dir() {
+            v.push(e.path());
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
+/// Delete every file under `root/rel` except `state/*` and those in `listed` (relative paths).
+fn remove_unlisted(
+    root: &Path,
+    rel: &Path,
+    listed: &std::collections::HashSet<PathBuf>,
+) -> io::Result<()> {
+    for e in fs::read_dir(root.join(rel))? {
+        let e = e?;
+        let r = rel.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            if r != Path::new("state") {
+                remove_unlisted(root, &r, listed)?;
+            }
+        } else if !listed.contains(&r) {
+            fs::remove_file(e.path())?;
+        }
+    }
+    Ok(())
+}
+
 fn state_path(dir: &Path, recording: &str) -> PathBuf {
     dir.join("state").join(format!("{recording}.json"))
 }
@@ -83,24 +125,33 @@ fn read_state(path: &Path) -> Option<RecordingState> {
 }
 
 impl Store {
-    /// The dataset `name` under `out_dir`; completes a swap that an earlier run was
-    /// interrupted in.
-    pub fn open(out_dir: &Path, name: &str) -> io::Result<Store> {
+    /// The dataset `name` under `out_dir`, staged in `.NAME.staging-TAG` (`tag`: stable
+    /// across reruns of the same settings); completes a swap that an earlier run was
+    /// interrupted in and removes abandoned staging folders. The caller holds the dataset's
+    /// exclusive lock.
+    pub fn open(out_dir: &Path, name: &str, tag: &str) -> io::Result<Store> {
         let s = Store {
             final_dir: out_dir.join(name),
-            staging_dir: out_dir.join(format!(".{name}.staging")),
+            staging_dir: out_dir.join(format!(".{name}.staging-{tag}")),
             old_dir: out_dir.join(format!(".{name}.old")),
         };
+        let stagings = staging_dirs(out_dir, name)?;
         if !s.final_dir.exists() && s.old_dir.exists() {
-            if s.staging_dir.join("manifest.json").exists() {
-                // Interrupted between the two renames of `commit`: the staging folder is complete.
-                fs::rename(&s.staging_dir, &s.final_dir)?;
-            } else {
-                fs::rename(&s.old_dir, &s.final_dir)?;
+            // Interrupted between the two renames of `commit`: the staging folder with a
+            // manifest is complete (every other one was removed before it was finalized).
+            match stagings.iter().find(|d| d.join("manifest.json").exists()) {
+                Some(done) => fs::rename(done, &s.final_dir)?,
+                None => fs::rename(&s.old_dir, &s.final_dir)?,
             }
         }
         if s.old_dir.exists() && s.final_dir.exists() {
             fs::remove_dir_all(&s.old_dir)?;
+        }
+        for d in stagings {
+            if d != s.staging_dir && d.exists() {
+                log::info!("removing the abandoned staging folder {}", d.display());
+                fs::remove_dir_all(&d)?;
+            }
         }
         Ok(s)
     }
@@ -132,9 +183,29 @@ impl Store {
         v
     }
 
-    /// Create the staging folder (keeping what an interrupted run left there).
-    pub fn begin(&self) -> io::Result<()> {
-        fs::create_dir_all(self.staging_dir.join("state"))
+    /// Create the staging folder, keeping of what an interrupted run left there only the
+    /// finished recordings of `keep` and their files.
+    pub fn begin(&self, keep: &[String]) -> io::Result<()> {
+        fs::create_dir_all(self.staging_dir.join("state"))?;
+        self.tidy(keep)
+    }
+
+    /// Remove from the staging folder everything but the finished recordings of `keep` and
+    /// their files (after a failed run: the space of a cut-off recording comes back).
+    pub fn tidy(&self, keep: &[String]) -> io::Result<()> {
+        self.prune(keep);
+        let mut listed = std::collections::HashSet::new();
+        for e in fs::read_dir(self.staging_dir.join("state"))? {
+            let e = e?;
+            match read_state(&e.path()) {
+                Some(st) => {
+                    listed.extend(st.scans.iter().flat_map(|s| &s.files).map(PathBuf::from));
+                }
+                // A torn or foreign state file resumes nothing.
+                None => fs::remove_file(e.path())?,
+            }
+        }
+        remove_unlisted(&self.staging_dir, Path::new(""), &listed)
     }
 
     /// Bring a recording's finished files from the current dataset into staging.
@@ -174,7 +245,7 @@ impl Store {
     }
 
     /// Remove staged state files of recordings not in `keep` (inputs that disappeared).
-    pub fn prune(&self, keep: &[String]) {
+    fn prune(&self, keep: &[String]) {
         let dir = self.staging_dir.join("state");
         for e in fs::read_dir(&dir).into_iter().flatten().flatten() {
             let name = e.file_name().to_string_lossy().to_string();
@@ -324,8 +395,8 @@ mod tests {
     #[test]
     fn adopt_commit_and_interrupted_swap() {
         let tmp = tempfile::tempdir().unwrap();
-        let store = Store::open(tmp.path(), "ds").unwrap();
-        store.begin().unwrap();
+        let store = Store::open(tmp.path(), "ds", "t").unwrap();
+        store.begin(&["r1".into()]).unwrap();
         fs::create_dir_all(store.staging_dir.join("scans")).unwrap();
         fs::write(store.staging_dir.join("scans/a.npy"), b"A").unwrap();
         store.save(&state("r1", &["scans/a.npy"])).unwrap();
@@ -336,7 +407,7 @@ mod tests {
         assert_eq!(store.current_recordings(), vec!["r1".to_string()]);
 
         // Second run: adopt r1 unchanged, then "crash" between the two renames of commit.
-        store.begin().unwrap();
+        store.begin(&["r1".into()]).unwrap();
         store.adopt(&store.current("r1").unwrap()).unwrap();
         assert_eq!(
             fs::read(store.staging_dir.join("scans/a.npy")).unwrap(),
@@ -344,7 +415,7 @@ mod tests {
         );
         fs::write(store.staging_dir.join("manifest.json"), b"{\"v\":2}").unwrap();
         fs::rename(&store.final_dir, &store.old_dir).unwrap();
-        let reopened = Store::open(tmp.path(), "ds").unwrap();
+        let reopened = Store::open(tmp.path(), "ds", "t").unwrap();
         assert_eq!(
             fs::read(reopened.final_dir.join("manifest.json")).unwrap(),
             b"{\"v\":2}"
@@ -352,11 +423,50 @@ mod tests {
         assert!(!reopened.old_dir.exists() && !reopened.staging_dir.exists());
 
         // An interrupted staging without manifest leaves the dataset as it was.
-        reopened.begin().unwrap();
+        reopened.begin(&["r1".into()]).unwrap();
         fs::write(reopened.staging_dir.join("junk"), b"x").unwrap();
-        let again = Store::open(tmp.path(), "ds").unwrap();
+        let again = Store::open(tmp.path(), "ds", "t").unwrap();
         assert!(again.final_dir.join("manifest.json").exists());
         assert!(again.staging_dir.join("junk").exists(), "kept for resuming");
+    }
+
+    #[test]
+    fn resuming_keeps_finished_recordings_only_and_drops_other_settings() {
+        let tmp = tempfile::tempdir().unwrap();
+        let store = Store::open(tmp.path(), "ds", "a").unwrap();
+        store.begin(&["r1".into(), "r2".into()]).unwrap();
+        let write = |rel: &str| {
+            let p = store.staging_dir.join(rel);
+            fs::create_dir_all(p.parent().unwrap()).unwrap();
+            fs::write(p, rel).unwrap();
+        };
+        // r1 finished; r2 was cut off after one scan (no state); a manifest and a temp file.
+        write("scans/r1_0.npy");
+        store.save(&state("r1", &["scans/r1_0.npy"])).unwrap();
+        write("scans/r2_0.npy");
+        write("manifest.json");
+        write("scans/.r2_1.npy.tmp-1");
+        fs::write(state_path(&store.staging_dir, "torn"), b"{").unwrap();
+
+        let resumed = Store::open(tmp.path(), "ds", "a").unwrap();
+        resumed.begin(&["r1".into(), "r2".into()]).unwrap();
+        assert_eq!(resumed.staged("r1").unwrap().recording, "r1");
+        let mut left = Vec::new();
+        collect_files(&resumed.staging_dir, &resumed.staging_dir, &mut left).unwrap();
+        left.sort();
+        assert_eq!(
+            left,
+            [
+                PathBuf::from("scans/r1_0.npy"),
+                PathBuf::from("state/r1.json")
+            ]
+        );
+
+        // Other settings: the abandoned folder goes, nothing of it is reused.
+        let other = Store::open(tmp.path(), "ds", "b").unwrap();
+        assert!(!resumed.staging_dir.exists());
+        other.begin(&["r1".into()]).unwrap();
+        assert!(other.staged("r1").is_none());
     }
 
     #[test]

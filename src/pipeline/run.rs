@@ -1,7 +1,8 @@
 //! A labelling run over many drives into one dataset (`labeler run`):
-//! 1. every recording is keyed by its bytes, the maps and the settings that change labels;
-//!    when every key matches the committed dataset, nothing is done;
-//! 2. a staging folder is opened beside the dataset; recordings whose key matches the staged
+//! 1. the dataset's exclusive lock is taken (one writer per dataset), every recording is
+//!    keyed by its bytes, the maps and the settings that change labels; when every key
+//!    matches the committed dataset, nothing is done;
+//! 2. a staging folder of these settings is opened beside the dataset; recordings whose key matches the staged
 //!    (interrupted run) or committed state are reused, the others are labelled:
 //!    [`super::open_drive`], then the decoder thread feeds the rotations the
 //!    [`SelectionPlan`] takes to worker threads, which label them ([`super::label_scan`]) and
@@ -21,6 +22,7 @@ use super::label::{label_scan, labelled_channels, LabelSetup, ScanMotion};
 use super::selection::SelectionPlan;
 use crate::config::Config;
 use crate::dataset::fanout::{Export, FanoutError, ScanOutputs};
+use crate::dataset::lock::{Access, DatasetLock, LockError};
 use crate::dataset::manifest::{self, FinalizeInputs, ImageLayout, Manifest, ManifestError};
 use crate::dataset::store::{self, RecordingState, ScanMeta, Store};
 use crate::dataset::{self, Durability};
@@ -47,6 +49,8 @@ pub struct RunPlan {
     pub force: bool,
     /// Worker threads; 0: one per core.
     pub threads: usize,
+    /// When another process holds the dataset's lock, wait for it instead of failing.
+    pub wait: bool,
 }
 
 /// Hooks for a progress display; every method has a default that does nothing.
@@ -57,6 +61,8 @@ pub trait RunProgress: Sync {
     fn scan_written(&self) {}
     /// The recording is done.
     fn recording_finished(&self) {}
+    /// The dataset is locked by `holder` and the run waits for it (`RunPlan::wait`).
+    fn waiting_for_lock(&self, _holder: &str) {}
 }
 
 /// No progress display.
@@ -93,6 +99,17 @@ impl RunReport {
 pub enum RunError {
     #[error(transparent)]
     Drive(#[from] DriveError),
+    #[error(transparent)]
+    Lock(#[from] LockError),
+    /// Output failures end the run (a full disk is not the recording's fault); the staging
+    /// folder keeps the recordings finished so far for the next run.
+    #[error("{}: cannot write its labelled scans into {}", recording.display(), staging.display())]
+    Write {
+        recording: PathBuf,
+        staging: PathBuf,
+        #[source]
+        source: FanoutError,
+    },
     #[error("{what} {}", path.display())]
     Io {
         what: &'static str,
@@ -109,9 +126,9 @@ pub enum RunError {
         failed.join("\n  ")
     )]
     NothingLabelled { failed: Vec<String> },
-    #[error("cannot read {}", path.display())]
+    /// The image's path is in the source's message.
+    #[error("cannot learn the image layout from the first labelled scan")]
     ReadImage {
-        path: PathBuf,
         #[source]
         source: dataset::npy::NpyError,
     },
@@ -172,7 +189,12 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
     let settings = settings_key(cfg, &plan.exports).map_err(RunError::Settings)?;
     std::fs::create_dir_all(&plan.out_dir).map_err(io_err("cannot create", &plan.out_dir))?;
     let dataset_dir = plan.out_dir.join(&plan.name);
-    let store = Store::open(&plan.out_dir, &plan.name)
+    // Held until the run returns: the kernel releases it if the run dies.
+    let _lock = DatasetLock::acquire(&dataset_dir, Access::Write, plan.wait, &|holder| {
+        progress.waiting_for_lock(holder)
+    })?;
+    let tag = store::hash_str(&format!("{maps_key}/{settings}"));
+    let store = Store::open(&plan.out_dir, &plan.name, &tag[..16])
         .map_err(io_err("cannot open dataset", &dataset_dir))?;
 
     let t_hash = Phase::start();
@@ -221,14 +243,13 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
         return Ok(report(m, true, vec![], ids, vec![]));
     }
 
-    store.begin().map_err(io_err(
-        "cannot create the staging folder",
+    store.begin(&ids).map_err(io_err(
+        "cannot prepare the staging folder",
         &store.staging_dir,
     ))?;
     // One sync of the staging folder at commit instead of one per file.
     let durability = Durability::Deferred;
     let flush = dataset::PeriodicFlush::start(&store.staging_dir, FLUSH_PERIOD);
-    store.prune(&ids);
     let mut states: Vec<RecordingState> = Vec::new();
     let mut relabelled = Vec::new();
     let mut reused = Vec::new();
@@ -262,6 +283,15 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                 ))?;
                 relabelled.push(f.id.clone());
                 states.push(st);
+            }
+            Err(LabelError::Write(source)) => {
+                // The recordings finished so far stay staged for the next run.
+                let _ = store.tidy(&ids);
+                return Err(RunError::Write {
+                    recording: f.path.clone(),
+                    staging: store.staging_dir.clone(),
+                    source,
+                });
             }
             Err(e) => {
                 // Drive errors name the recording already.
@@ -326,7 +356,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
 fn scan_rows(dir: &Path, s: &ScanMeta) -> Result<usize, RunError> {
     let path = dir.join(manifest::image_file(&s.name));
     let (shape, _) =
-        dataset::npy::read_npy_f32(&path).map_err(|source| RunError::ReadImage { path, source })?;
+        dataset::npy::read_npy_f32(&path).map_err(|source| RunError::ReadImage { source })?;
     Ok(shape.first().copied().unwrap_or(0))
 }
 

@@ -93,6 +93,35 @@ pub fn ok_json(c: &mut Command) -> Value {
     json_of(&out.stdout)
 }
 
+/// Scans of a committed dataset, after checking that scans/, dataset.parquet, the manifest
+/// and the splits agree on them (no file of another run under a final name).
+pub fn consistent_scans(ds: &Path) -> usize {
+    use parquet::file::reader::FileReader;
+    let files = std::fs::read_dir(ds.join("scans")).unwrap().count();
+    let parquet = std::fs::File::open(ds.join("dataset.parquet")).unwrap();
+    let rows = parquet::file::reader::SerializedFileReader::new(parquet)
+        .unwrap()
+        .metadata()
+        .file_metadata()
+        .num_rows() as usize;
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ds.join("manifest.json")).unwrap()).unwrap();
+    let split_lines = ["train", "val"]
+        .iter()
+        .map(|s| {
+            std::fs::read_to_string(ds.join(format!("splits/{s}.txt")))
+                .unwrap()
+                .lines()
+                .count()
+        })
+        .sum::<usize>();
+    assert_eq!(files, rows, "{}: scan files vs Parquet rows", ds.display());
+    assert_eq!(manifest["scans"].as_u64(), Some(rows as u64));
+    assert_eq!(split_lines, rows);
+    assert!(rows > 0);
+    rows
+}
+
 /// A lanelet map feature from its left and right bounds.
 pub fn lanelet(
     id: impl Into<String>,
