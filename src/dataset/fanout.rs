@@ -37,7 +37,8 @@ pub enum FanoutError {
         #[source]
         source: std::io::Error,
     },
-    #[error("cannot write {file}")]
+    /// The source names the file.
+    #[error("cannot write the preview")]
     Preview {
         file: String,
         #[source]
@@ -49,7 +50,8 @@ pub enum FanoutError {
         #[source]
         source: KittiError,
     },
-    #[error("cannot write {file}")]
+    /// The source names the file.
+    #[error("cannot write the LAS export")]
     Las {
         file: String,
         #[source]

@@ -92,7 +92,8 @@ pub enum ManifestError {
         #[source]
         source: io::Error,
     },
-    #[error("cannot write {}", path.display())]
+    /// The source names the file it failed on (the Parquet file or an image it reads).
+    #[error("cannot write dataset.parquet")]
     Parquet {
         path: std::path::PathBuf,
         #[source]

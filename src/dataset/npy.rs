@@ -47,7 +47,7 @@ pub fn write_u8_with(
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum NpyError {
-    #[error("{path}")]
+    #[error("cannot read {path}")]
     Io {
         path: String,
         source: std::io::Error,
