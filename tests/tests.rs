@@ -30,6 +30,7 @@ mod map {
 }
 
 mod recording {
+    mod damaged;
     mod real;
     mod roundtrip;
 }

@@ -97,7 +97,13 @@ impl McapPart {
     pub(crate) fn messages(&self, topic: Option<&str>, base_index: u64) -> McapMessages<'_> {
         McapMessages {
             path: &self.path,
-            stream: mcap::MessageStream::new(&self.map).ok(),
+            // The indexed passes check every chunk's CRC; so must the stream they fall back
+            // to when one fails, or a corrupt chunk would be read as if it were sound.
+            stream: mcap::MessageStream::new_with_options(
+                &self.map,
+                mcap::read::Options::ValidateChunkCrcs.into(),
+            )
+            .ok(),
             topic: topic.map(str::to_string),
             base_index,
             next_index: 0,
@@ -237,6 +243,12 @@ fn for_each_chunk_message(
         .and_then(|e| usize::try_from(e).ok())
         .filter(|&e| e <= map.len() && start.saturating_add(9) <= e)
         .ok_or(McapError::BadIndex)?;
+    // The record's own opcode and length must agree with the index: a damaged record
+    // prefix is damage, even where the index alone could still read the chunk.
+    let declared_len = u64::from_le_bytes(map[start + 1..start + 9].try_into().expect("8 bytes"));
+    if map[start] != op::CHUNK || declared_len != (end - start - 9) as u64 {
+        return Err(McapError::BadIndex);
+    }
     let (header, data) = match mcap::parse_record(op::CHUNK, &map[start + 9..end])? {
         Record::Chunk { header, data } => (header, data),
         _ => return Err(McapError::BadIndex),

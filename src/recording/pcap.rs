@@ -31,6 +31,15 @@ const LINKTYPE_LINUX_SLL: i32 = 113;
 const LINKTYPE_IPV4: i32 = 228;
 const LINKTYPE_IPV6: i32 = 229;
 const LINKTYPE_LINUX_SLL2: i32 = 276;
+/// The link types [`udp_of`] unpacks.
+const SUPPORTED_LINKTYPES: [i32; 6] = [
+    LINKTYPE_ETHERNET,
+    LINKTYPE_RAW,
+    LINKTYPE_LINUX_SLL,
+    LINKTYPE_IPV4,
+    LINKTYPE_IPV6,
+    LINKTYPE_LINUX_SLL2,
+];
 
 /// The UDP ports that get Velodyne pseudo-topic types.
 #[derive(Debug, Clone, Copy)]
@@ -195,6 +204,11 @@ impl<'a> Frames<'a> {
             }
         } else {
             match pcap_parser::parse_pcap_header(bytes) {
+                // One link type for the whole file: frames of another would all be "non-udp".
+                Ok((_, h)) if !SUPPORTED_LINKTYPES.contains(&h.network.0) => Err(format!(
+                    "link type {} is not supported (Ethernet 1, raw IP 101/228/229, Linux SLL 113, SLL2 276)",
+                    h.network.0
+                )),
                 Ok((rem, h)) => Ok(FrameSource::Legacy {
                     rem,
                     big_endian: h.is_bigendian(),
