@@ -19,6 +19,7 @@ mod runspeed;
 
 mod dataset {
     mod concurrent;
+    mod full_disk;
     mod pcd;
     mod writers;
 }

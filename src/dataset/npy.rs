@@ -12,6 +12,15 @@ fn to_io(e: impl std::fmt::Display) -> io::Error {
     io::Error::other(e.to_string())
 }
 
+/// A write error as the I/O error it wraps (its kind kept: a full disk stays `StorageFull`,
+/// printed once), else as text.
+fn write_err(e: ndarray_npy::WriteNpyError) -> io::Error {
+    match e {
+        ndarray_npy::WriteNpyError::Io(e) => e,
+        other => to_io(other),
+    }
+}
+
 /// Write `data` (row-major, `shape`) as a float32 array.
 pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> io::Result<()> {
     write_f32_with(path, shape, data, Durability::Fsync)
@@ -25,7 +34,7 @@ pub fn write_f32_with(
     durability: Durability,
 ) -> io::Result<()> {
     let view = ArrayViewD::from_shape(shape, data).map_err(to_io)?;
-    write_atomic_with(path, durability, |w| view.write_npy(w).map_err(to_io))
+    write_atomic_with(path, durability, |w| view.write_npy(w).map_err(write_err))
 }
 
 /// Write `data` (row-major, `shape`) as a uint8 array.
@@ -41,7 +50,7 @@ pub fn write_u8_with(
     durability: Durability,
 ) -> io::Result<()> {
     let view = ArrayViewD::from_shape(shape, data).map_err(to_io)?;
-    write_atomic_with(path, durability, |w| view.write_npy(w).map_err(to_io))
+    write_atomic_with(path, durability, |w| view.write_npy(w).map_err(write_err))
 }
 
 #[derive(Debug, thiserror::Error)]
