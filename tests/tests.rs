@@ -9,6 +9,7 @@ mod classify_sim;
 mod cli;
 mod decode_real;
 mod eval_grids;
+mod gnss_faults;
 mod ground_sim;
 mod label_run;
 mod mapper_sim;

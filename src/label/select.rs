@@ -75,6 +75,9 @@ pub enum SkipReason {
     HighVariance,
     /// The pose lies outside the map.
     OutsideMap,
+    /// The recording has speeds (CAN or twist) but none within `max_pose_gap_s` of the
+    /// rotation, which motion compensation needs (CAN silent).
+    NoSpeed,
 }
 
 impl SkipReason {
@@ -84,6 +87,7 @@ impl SkipReason {
             SkipReason::NoPose => "no_pose",
             SkipReason::HighVariance => "high_variance",
             SkipReason::OutsideMap => "outside_map",
+            SkipReason::NoSpeed => "no_speed",
         }
     }
 }

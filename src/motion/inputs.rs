@@ -188,10 +188,27 @@ pub fn read_inputs(
             FIX_TYPE if cfg.fix_topic.as_deref().is_none_or(|t| t == topic) => {
                 decode_fix(&m.data, m.msg_index).map(|(r, frame)| match r {
                     Ok(f) => {
-                        c.fixes.entry(topic.to_string()).or_default().push(f);
-                        c.fix_frame
-                            .entry(topic.to_string())
-                            .or_insert_with(|| frame.to_string());
+                        // A receiver's stamps only go forward: a repeated or earlier stamp is
+                        // a replayed or clock-stepped fix, not a second measurement.
+                        let last_ns = c
+                            .fixes
+                            .get(topic)
+                            .and_then(|v| v.last())
+                            .map(|l| l.stamp_ns);
+                        match last_ns {
+                            Some(l) if f.stamp_ns == l => {
+                                c.skip(format!("{topic}: duplicate stamp"))
+                            }
+                            Some(l) if f.stamp_ns < l => {
+                                c.skip(format!("{topic}: stamp goes backwards"))
+                            }
+                            _ => {
+                                c.fixes.entry(topic.to_string()).or_default().push(f);
+                                c.fix_frame
+                                    .entry(topic.to_string())
+                                    .or_insert_with(|| frame.to_string());
+                            }
+                        }
                     }
                     Err(reason) => {
                         c.fixes.entry(topic.to_string()).or_default();
@@ -561,8 +578,10 @@ fn decode_fix(data: &[u8], msg_index: u64) -> Result<(Result<Fix, Reason>, Strin
         Err("position out of range".into())
     } else if cov_type == 0 {
         Err("covariance type 0 (unknown)".into())
-    } else if !(cov[0].is_finite() && cov[4].is_finite() && cov[0] >= 0.0 && cov[4] >= 0.0) {
-        Err("invalid covariance".into())
+    } else if !(cov[0].is_finite() && cov[4].is_finite()) {
+        Err("covariance not finite".into())
+    } else if cov[0] < 0.0 || cov[4] < 0.0 {
+        Err("negative variance".into())
     } else if !(f.cov_en_m2.is_finite() && f.cov_en_m2.powi(2) <= cov[0] * cov[4] * (1.0 + 1e-9)) {
         Err(format!(
             "covariance not positive semi-definite: cov_en {} m² with var_e {} and var_n {} m²",
@@ -719,6 +738,25 @@ mod fix_tests {
         b[at + 24..at + 32].copy_from_slice(&cov_en.to_le_bytes());
         *b.last_mut().expect("type byte") = cov_type;
         b
+    }
+
+    #[test]
+    fn each_bad_fix_has_its_own_reason() {
+        let fix = |status: i8, var: [f64; 3]| {
+            crate::sim::msgs::nav_sat_fix(5, "gnss", status, [48.0, 2.0, 100.0], var)
+        };
+        let reason = |b: Vec<u8>| decode_fix(&b, 0).expect("cdr").0.expect_err("refused");
+        assert_eq!(
+            reason(fix(0, [f64::NAN, 0.04, 1.0])),
+            "covariance not finite"
+        );
+        assert_eq!(reason(fix(0, [0.04, -0.01, 1.0])), "negative variance");
+        assert_eq!(reason(fix(-1, [0.04, 0.04, 1.0])), "status -1 (no fix)");
+        assert_eq!(reason(fix_bytes(0.0, 0)), "covariance type 0 (unknown)");
+        assert!(decode_fix(&fix(0, [0.04, 0.04, 1.0]), 0)
+            .expect("cdr")
+            .0
+            .is_ok());
     }
 
     #[test]

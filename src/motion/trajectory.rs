@@ -77,6 +77,12 @@ pub struct Trajectory {
     pub skipped: BTreeMap<String, u64>,
 }
 
+/// Fastest a vehicle moves between two fixes, m/s (324 km/h): a fix farther than this (plus
+/// [`JUMP_SLACK_M`]) from the previous one kept is a jump.
+pub const MAX_VEHICLE_SPEED_MPS: f64 = 90.0;
+/// Allowance for fix noise in the jump test, m.
+pub const JUMP_SLACK_M: f64 = 10.0;
+
 /// Index `i` with `t[i] ≤ t ≤ t[i+1]` and the weight of `i+1`; None outside or across a gap.
 fn bracket(
     times: impl Fn(usize) -> i64,
@@ -114,6 +120,29 @@ fn bracket(
     Some((i, w))
 }
 
+/// A yaw-rate sample that differs by more than this from both neighbours, which agree with
+/// each other within it, is a spike (a bit error on the bus), rad/s.
+pub const YAW_RATE_SPIKE_RPS: f64 = 0.5;
+
+/// `rates` (sorted by stamp) without their isolated spikes, counted in `skipped`.
+fn drop_yaw_rate_spikes(rates: &[YawRate], skipped: &mut BTreeMap<String, u64>) -> Vec<YawRate> {
+    let w = |i: usize| rates[i].yaw_rate_rps;
+    let mut out = Vec::with_capacity(rates.len());
+    for (i, r) in rates.iter().enumerate() {
+        let spike = i > 0
+            && i + 1 < rates.len()
+            && (w(i) - w(i - 1)).abs() > YAW_RATE_SPIKE_RPS
+            && (w(i) - w(i + 1)).abs() > YAW_RATE_SPIKE_RPS
+            && (w(i - 1) - w(i + 1)).abs() <= YAW_RATE_SPIKE_RPS;
+        if spike || !r.yaw_rate_rps.is_finite() {
+            *skipped.entry("yaw rate spike".into()).or_default() += 1;
+        } else {
+            out.push(*r);
+        }
+    }
+    out
+}
+
 fn lerp(a: f64, b: f64, w: f64) -> f64 {
     a + (b - a) * w
 }
@@ -141,10 +170,11 @@ impl Trajectory {
             base: Vec::with_capacity(inputs.fixes.len()),
             att,
             speeds: inputs.speeds.clone(),
-            yaw_rates: inputs.yaw_rates.clone(),
+            yaw_rates: Vec::new(),
             max_gap_ns,
             skipped: BTreeMap::new(),
         };
+        t.yaw_rates = drop_yaw_rate_spikes(&inputs.yaw_rates, &mut t.skipped);
         let lever = inputs.extrinsics.gnss_in_base_m;
         for (index, f) in inputs.fixes.iter().enumerate() {
             let proj_err = |e: crate::geo::GeoError| MotionError::Projection {
@@ -167,11 +197,24 @@ impl Trajectory {
             };
             let r = Iso3::from_rpy(roll, pitch, yaw_true - conv_rad, [0.0; 3]);
             let arm = r.rotate(lever);
+            let (e_m, n_m) = (e_m - arm[0], n_m - arm[1]);
+            if let Some(p) = t.base.last() {
+                // Farther than any vehicle goes since the last fix kept: a multipath or
+                // re-acquisition jump, measured against the fixes before it.
+                let dt_s = (f.stamp_ns - p.t_ns) as f64 * 1e-9;
+                let reach_m = MAX_VEHICLE_SPEED_MPS * dt_s + JUMP_SLACK_M;
+                if (e_m - p.e_m).hypot(n_m - p.n_m) > reach_m {
+                    *t.skipped
+                        .entry("fix jumps (position out of reach of the previous fix)".into())
+                        .or_default() += 1;
+                    continue;
+                }
+            }
             let (var_e, var_n, cov_en) = rotate_cov(f.var_e_m2, f.var_n_m2, f.cov_en_m2, -conv_rad);
             t.base.push(BaseSample {
                 t_ns: f.stamp_ns,
-                e_m: e_m - arm[0],
-                n_m: n_m - arm[1],
+                e_m,
+                n_m,
                 u_m: f.alt_m - arm[2],
                 sigma_e_m: var_e.max(0.0).sqrt(),
                 sigma_n_m: var_n.max(0.0).sqrt(),
@@ -180,6 +223,11 @@ impl Trajectory {
             });
         }
         Ok(t)
+    }
+
+    /// Whether the recording gave any speed (CAN, twist).
+    pub fn has_speeds(&self) -> bool {
+        !self.speeds.is_empty()
     }
 
     /// Number of base_link samples (fixes with a heading).
@@ -354,6 +402,28 @@ mod tests {
         let v = [k * u[0] - s * u[1], s * u[0] + k * u[1]];
         let new = v[0] * v[0] * re + 2.0 * v[0] * v[1] * rc + v[1] * v[1] * rn;
         assert!((old - new).abs() < 1e-15);
+    }
+
+    #[test]
+    fn isolated_yaw_rate_spikes_are_dropped_and_steps_kept() {
+        let w = |v: &[f64]| -> Vec<YawRate> {
+            v.iter()
+                .enumerate()
+                .map(|(i, &r)| YawRate {
+                    stamp_ns: i as i64 * 10_000_000,
+                    yaw_rate_rps: r,
+                })
+                .collect()
+        };
+        let mut skipped = BTreeMap::new();
+        // A spike, a NaN, then a genuine step (the value stays): only the first two go.
+        let kept = drop_yaw_rate_spikes(
+            &w(&[0.1, 0.1, 2.5, 0.12, f64::NAN, 0.1, 0.9, 0.9, 0.9]),
+            &mut skipped,
+        );
+        let values: Vec<f64> = kept.iter().map(|r| r.yaw_rate_rps).collect();
+        assert_eq!(values, [0.1, 0.1, 0.12, 0.1, 0.9, 0.9, 0.9]);
+        assert_eq!(skipped.get("yaw rate spike"), Some(&2));
     }
 
     #[test]

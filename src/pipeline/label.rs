@@ -174,6 +174,27 @@ pub fn pose_enu_yaw(iso: &crate::motion::Iso3) -> [f64; 4] {
 
 /// Speed and yaw rate that `method` uses for a rotation: the paper takes the CAN speed
 /// closest to the end of the scan (and no turn); ctrv the speed and yaw rate at mid-scan.
+/// Whether the speed `method` compensates the rotation with ([`scan_speed`]) was measured
+/// (CAN or twist not silent around it); always for `none`.
+pub fn speed_measured(
+    trajectory: &crate::motion::Trajectory,
+    method: crate::motion::Compensation,
+    start_ns: i64,
+    end_ns: i64,
+) -> bool {
+    use crate::motion::Compensation;
+    match method {
+        Compensation::Paper => {
+            trajectory.nearest_speed_before(end_ns).is_some()
+                || trajectory.speed_at(end_ns).is_some()
+        }
+        Compensation::Ctrv => trajectory
+            .speed_at(start_ns + (end_ns - start_ns) / 2)
+            .is_some(),
+        Compensation::None => true,
+    }
+}
+
 pub fn scan_speed(
     trajectory: &crate::motion::Trajectory,
     method: crate::motion::Compensation,

@@ -86,10 +86,11 @@ pub struct RunReport {
 
 impl RunReport {
     /// Data lost or left out: corrupt or dropped packets, failed recordings, scans without a
-    /// pose (a nonzero value is exit code 3).
+    /// pose or without the speed to compensate them (a nonzero value is exit code 3).
     pub fn lost(&self) -> u64 {
         let m = &self.manifest;
-        m.lost + self.failed.len() as u64 + m.skips.get("no_pose").copied().unwrap_or(0)
+        let skipped = |k: &str| m.skips.get(k).copied().unwrap_or(0);
+        m.lost + self.failed.len() as u64 + skipped("no_pose") + skipped("no_speed")
     }
 }
 

@@ -12,7 +12,7 @@ use crate::recording::Recording;
 use crate::sensor::velodyne::{DecodeConfig, Scan, SkipPoints};
 
 use super::decode::{decode_selected, PipelineError, SelectedSummary};
-use super::label::ScanMotion;
+use super::label::{speed_measured, ScanMotion};
 
 /// The selection over one drive. Interior mutability: the decoder asks `due` while the
 /// rotations it hands back are taken.
@@ -119,7 +119,19 @@ impl<'d> SelectionPlan<'d> {
                 let e = self.extent_m;
                 let inside =
                     b.east_m >= e[0] && b.east_m <= e[2] && b.north_m >= e[1] && b.north_m <= e[3];
-                if inside {
+                let speed_missing = self.trajectory.has_speeds()
+                    && !speed_measured(
+                        self.trajectory,
+                        self.compensation,
+                        scan.start_ns,
+                        scan.end_ns,
+                    );
+                if !inside {
+                    Decision::Skip(SkipReason::OutsideMap)
+                } else if speed_missing {
+                    // Compensating with speed 0 would smear the scan: no label beats a wrong one.
+                    Decision::Skip(SkipReason::NoSpeed)
+                } else {
                     Decision::Label(ScanMotion::at_scan(
                         self.trajectory,
                         self.compensation,
@@ -127,8 +139,6 @@ impl<'d> SelectionPlan<'d> {
                         scan.start_ns,
                         scan.end_ns,
                     ))
-                } else {
-                    Decision::Skip(SkipReason::OutsideMap)
                 }
             }
             (Ok(()), None) => Decision::Skip(SkipReason::NoPose),
