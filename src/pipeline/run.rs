@@ -109,7 +109,7 @@ pub enum RunError {
         recording: PathBuf,
         staging: PathBuf,
         #[source]
-        source: FanoutError,
+        source: Box<FanoutError>,
     },
     #[error("{what} {}", path.display())]
     Io {
@@ -291,7 +291,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                 return Err(RunError::Write {
                     recording: f.path.clone(),
                     staging: store.staging_dir.clone(),
-                    source,
+                    source: Box::new(source),
                 });
             }
             Err(e) => {

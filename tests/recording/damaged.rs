@@ -195,8 +195,8 @@ fn flipped_bytes_in_chunks_crcs_and_summary_are_refused_or_counted() {
 /// The simulated bag's messages as db3 topics.
 fn bag_topics(bag: &Path) -> Vec<TopicData> {
     let rec = recording::open(bag).unwrap();
-    let mut by_topic: std::collections::BTreeMap<(String, String), Vec<(u64, Vec<u8>)>> =
-        Default::default();
+    type Topics = std::collections::BTreeMap<(String, String), Vec<(u64, Vec<u8>)>>;
+    let mut by_topic = Topics::new();
     for m in rec.messages(None).unwrap() {
         let m = m.unwrap();
         by_topic
