@@ -9,6 +9,7 @@ mod classify_sim;
 mod cli;
 mod decode_real;
 mod eval_grids;
+mod gnss_faults;
 mod ground_kitti;
 mod ground_sim;
 mod label_run;
@@ -19,6 +20,8 @@ mod roadmap_sim;
 mod runspeed;
 
 mod dataset {
+    mod concurrent;
+    mod full_disk;
     mod pcd;
     mod writers;
 }
@@ -30,6 +33,7 @@ mod map {
 }
 
 mod recording {
+    mod damaged;
     mod real;
     mod roundtrip;
 }
