@@ -280,6 +280,11 @@ impl Plane {
     }
 }
 
+/// The points at `ix`.
+fn pts<'a>(ix: &'a [u32], xyz: &'a [[f32; 3]]) -> impl Iterator<Item = [f32; 3]> + Clone + 'a {
+    ix.iter().map(|&k| xyz[k as usize])
+}
+
 fn fit_plane(pts: impl Iterator<Item = [f32; 3]> + Clone) -> Option<Plane> {
     let n = pts.clone().count();
     if n == 0 {
@@ -471,7 +476,7 @@ pub fn segment(
                 if patch.len() < cfg.num_min_pts as usize || patch.is_empty() {
                     continue;
                 }
-                patch.sort_by(|&a, &b| xyz[a as usize][2].total_cmp(&xyz[b as usize][2]));
+                patch.sort_unstable_by_key(|&k| (ordered_key(xyz[k as usize][2]), k));
                 let Some(plane) = ground_of_patch(cfg, zone, patch, xyz, h, &mut scratch) else {
                     continue;
                 };
@@ -533,6 +538,16 @@ pub fn segment(
         }
     }
     state.update(cfg);
+}
+
+/// A u32 that orders like the f32 (total order; NaN never reaches here).
+fn ordered_key(v: f32) -> u32 {
+    let b = v.to_bits();
+    if b >> 31 == 1 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
 }
 
 /// A near patch refused for elevation and flatness, for the temporal ground revert.
@@ -613,13 +628,12 @@ fn ground_of_patch(
     h: f64,
     s: &mut Scratch,
 ) -> Option<Plane> {
-    let pts = |ix: &[u32]| -> Vec<[f32; 3]> { ix.iter().map(|&k| xyz[k as usize]).collect() };
     s.rest.clear();
     s.rest.extend_from_slice(patch);
     if cfg.rvpf && zone == 0 {
         for _ in 0..cfg.num_iter {
             seeds(cfg, zone, &s.rest, xyz, h, cfg.th_seeds_v_m, &mut s.seeds);
-            let Some(p) = fit_plane(pts(&s.seeds).into_iter()) else {
+            let Some(p) = fit_plane(pts(&s.seeds, xyz)) else {
                 break;
             };
             if p.normal[2] >= cfg.uprightness as f64 - 0.1 {
@@ -630,7 +644,7 @@ fn ground_of_patch(
         }
     }
     seeds(cfg, zone, &s.rest, xyz, h, cfg.th_seeds_m, &mut s.seeds);
-    let mut plane = fit_plane(pts(&s.seeds).into_iter())?;
+    let mut plane = fit_plane(pts(&s.seeds, xyz))?;
     let th = cfg.th_dist_m as f64;
     for _ in 0..cfg.num_iter {
         s.ground.clear();
@@ -640,7 +654,7 @@ fn ground_of_patch(
                 .copied()
                 .filter(|&k| plane.dist(xyz[k as usize]) < th),
         );
-        match fit_plane(pts(&s.ground).into_iter()) {
+        match fit_plane(pts(&s.ground, xyz)) {
             Some(p) => plane = p,
             None => return None,
         }
@@ -783,6 +797,26 @@ mod tests {
         let mut out = Vec::new();
         segment(&cfg, &xyz, None, Some(&inten), 1.73, &mut state, &mut out);
         assert!(out[n..].iter().all(|&f| f == 0));
+    }
+
+    #[test]
+    fn ordered_key_orders_like_the_floats() {
+        let v = [
+            -3.5f32,
+            -0.0,
+            0.0,
+            1e-30,
+            -1e-30,
+            2.0,
+            -1.73,
+            f32::MAX,
+            f32::MIN,
+        ];
+        let mut by_key = v.to_vec();
+        by_key.sort_by_key(|&x| ordered_key(x));
+        let mut by_cmp = v.to_vec();
+        by_cmp.sort_by(f32::total_cmp);
+        assert_eq!(by_key, by_cmp);
     }
 
     #[test]
