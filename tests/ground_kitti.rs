@@ -210,3 +210,27 @@ fn ground_eval_reports_what_the_flags_score() {
         serde_json::from_slice(&std::fs::read(out.join("ground_eval.json")).unwrap()).unwrap();
     assert_eq!(json["pooled"].as_array().unwrap().len(), 2);
 }
+
+#[test]
+fn ground_eval_names_a_label_file_that_does_not_match_its_cloud() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    std::fs::create_dir_all(d.join("velodyne")).unwrap();
+    std::fs::create_dir_all(d.join("labels")).unwrap();
+    // Two points, three labels.
+    std::fs::write(d.join("velodyne/000000.bin"), [0u8; 32]).unwrap();
+    std::fs::write(d.join("labels/000000.label"), [0u8; 12]).unwrap();
+    let out = labeler().arg("ground-eval").arg(d).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("labels/000000.label") && err.contains("12 bytes for 2 points"),
+        "{err}"
+    );
+    // A folder without frames is an error naming it, not an empty report.
+    let empty = d.join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = labeler().arg("ground-eval").arg(&empty).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no SemanticKITTI frames"));
+}
