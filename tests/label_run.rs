@@ -534,3 +534,60 @@ fn skipping_chunks_without_due_packets_decodes_the_same_rotations() {
         }
     }
 }
+
+#[test]
+fn eval_finds_the_recordings_and_maps_the_manifest_records() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("work");
+    std::fs::create_dir_all(&dir).unwrap();
+    simulate(&dir, "3", "2s", &[]);
+    let out = labeler_in(&dir)
+        .args(["--json", "run", "--every", "3m"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let manifest: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/dataset/manifest.json")).unwrap())
+            .unwrap();
+    let canon = |p: &str| std::fs::canonicalize(dir.join(p)).unwrap();
+    assert_eq!(
+        manifest["recordings_dir"]
+            .as_str()
+            .map(std::path::PathBuf::from),
+        Some(canon("recordings"))
+    );
+    assert_eq!(
+        manifest["maps_dir"].as_str().map(std::path::PathBuf::from),
+        Some(canon("maps"))
+    );
+    // From another folder, with neither --recordings nor --maps.
+    let elsewhere = tmp.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let out = labeler_in(&elsewhere)
+        .args(["--json", "eval", "--truth"])
+        .arg(dir.join("out/dataset"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e = json_of(&out.stdout);
+    assert_eq!(e["scans"], manifest["scans"], "{e}");
+    assert_eq!(e["unmatched_points"], 0);
+    // An explicit folder still wins: an empty one has no recordings to find.
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = labeler_in(&elsewhere)
+        .args(["eval", "--truth", "--recordings"])
+        .arg(&empty)
+        .arg(dir.join("out/dataset"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}

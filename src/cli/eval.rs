@@ -29,12 +29,13 @@ pub struct EvalArgs {
     /// available; required).
     #[arg(long)]
     pub truth: bool,
-    /// Folder holding the recordings and their truth files.
-    #[arg(long, default_value = "recordings")]
-    pub recordings: PathBuf,
-    /// Folder of maps.
-    #[arg(long, default_value = "maps")]
-    pub maps: PathBuf,
+    /// Folder holding the recordings and their truth files (default: the folder the dataset's
+    /// manifest records, else ./recordings).
+    #[arg(long)]
+    pub recordings: Option<PathBuf>,
+    /// Folder of maps (default: the folder the manifest records, else ./maps).
+    #[arg(long)]
+    pub maps: Option<PathBuf>,
     /// When `labeler run` or `split` is rewriting the dataset (its lock OUT/.NAME.lock is
     /// held), wait for it to finish instead of failing at once.
     #[arg(long)]
@@ -70,7 +71,8 @@ pub fn run(args: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let dir = &args.dataset;
     let _lock = super::lock_dataset(dir, crate::dataset::lock::Access::Read, args.wait)?;
     let bar = Bar(std::cell::RefCell::new(None), ctx.clone());
-    let report = evaluate_against_truth(dir, &args.recordings, &args.maps, &bar)?;
+    let report =
+        evaluate_against_truth(dir, args.recordings.as_deref(), args.maps.as_deref(), &bar)?;
     let g = report.ground.all;
     let json = serde_json::to_vec_pretty(&report)?;
     crate::dataset::write_atomic(&dir.join("eval.json"), |w| w.write_all(&json))?;

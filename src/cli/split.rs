@@ -79,6 +79,8 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             config,
             layout: old.image.clone(),
             maps: old.maps.clone(),
+            recordings_dir: old.recordings_dir.clone(),
+            maps_dir: old.maps_dir.clone(),
             durability: crate::dataset::Durability::Fsync,
         },
     )?;

@@ -55,6 +55,12 @@ pub struct Manifest {
     pub image: ImageLayout,
     pub recordings: Vec<InputRecord>,
     pub maps: BTreeMap<String, String>,
+    /// Absolute folders the recordings and maps were read from (where `eval` looks for them
+    /// and their truth files); absent in manifests of older versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recordings_dir: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maps_dir: Option<String>,
     pub scans: usize,
     pub skips: BTreeMap<String, u64>,
     pub lost: u64,
@@ -78,6 +84,9 @@ pub struct FinalizeInputs<'a> {
     pub layout: ImageLayout,
     /// Map file → hash.
     pub maps: BTreeMap<String, String>,
+    /// Absolute folders of the recordings and maps, recorded for `eval`.
+    pub recordings_dir: Option<String>,
+    pub maps_dir: Option<String>,
     /// How the files written are made durable.
     pub durability: super::Durability,
 }
@@ -238,6 +247,8 @@ pub fn finalize(
         image: inputs.layout,
         recordings,
         maps: inputs.maps,
+        recordings_dir: inputs.recordings_dir,
+        maps_dir: inputs.maps_dir,
         scans: scans.len(),
         skips,
         lost,

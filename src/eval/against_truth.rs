@@ -225,10 +225,13 @@ fn local_to_crs(
 
 /// Evaluate the dataset in `dir` against the truth files beside its recordings in
 /// `recordings_dir`, with the maps of `maps_dir`.
+///
+/// `recordings_dir` / `maps_dir`: where the recordings (with their truth files) and maps are;
+/// None takes the folders the manifest recorded, else `recordings` / `maps`.
 pub fn evaluate_against_truth(
     dir: &Path,
-    recordings_dir: &Path,
-    maps_dir: &Path,
+    recordings_dir: Option<&Path>,
+    maps_dir: Option<&Path>,
     progress: &dyn EvalProgress,
 ) -> Result<EvalReport, EvalError> {
     let mpath = dir.join("manifest.json");
@@ -240,6 +243,18 @@ pub fn evaluate_against_truth(
         path: mpath.clone(),
         source,
     })?;
+    let from_manifest = |given: Option<&Path>, recorded: &Option<String>, default: &str| {
+        given.map_or_else(
+            || {
+                recorded
+                    .as_ref()
+                    .map_or_else(|| default.into(), std::path::PathBuf::from)
+            },
+            Path::to_path_buf,
+        )
+    };
+    let recordings_dir = &from_manifest(recordings_dir, &manifest.recordings_dir, "recordings");
+    let maps_dir = &from_manifest(maps_dir, &manifest.maps_dir, "maps");
     let cfg: Config =
         serde_json::from_value(manifest.config.clone()).map_err(|source| EvalError::Json {
             path: mpath.clone(),

@@ -334,6 +334,8 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                 .iter()
                 .map(|m| (m.path.display().to_string(), m.hash.clone()))
                 .collect(),
+            recordings_dir: folder_of(plan.recordings.first().map(|f| f.path.as_path())),
+            maps_dir: folder_of(plan.maps.first().map(|m| m.path.as_path())),
             durability,
         },
     )?;
@@ -366,6 +368,12 @@ struct Job {
     k: u64,
     scan: Scan,
     motion: ScanMotion,
+}
+
+/// The absolute folder holding `path` (a recording or a map), for the manifest.
+fn folder_of(path: Option<&Path>) -> Option<String> {
+    let abs = std::fs::canonicalize(path?).ok()?;
+    Some(abs.parent()?.display().to_string())
 }
 
 /// Label one recording into the staging folder; its state for the store.
