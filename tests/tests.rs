@@ -16,6 +16,7 @@ mod label_run;
 mod mapper_sim;
 mod motion_sim;
 mod pipeline_lib;
+mod python_loader;
 mod roadmap_sim;
 mod runspeed;
 
