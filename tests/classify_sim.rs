@@ -18,7 +18,7 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     // Previews and grids are not needed here; ./labeler.toml is the config a run picks up.
     std::fs::write(
         dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\n",
+        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n",
     )
     .unwrap();
     let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "3m"]));

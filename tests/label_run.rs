@@ -70,6 +70,7 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     for f in [
         format!("scans/{first}.npy"),
         format!("previews/{first}.png"),
+        format!("previews/{first}_bev.png"),
         format!("grids/{first}.npy"),
         format!("kitti/velodyne/{first}.bin"),
         format!("kitti/labels/{first}.label"),
@@ -78,6 +79,12 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
     ] {
         assert!(ds.join(&f).exists(), "{f}");
     }
+    // The bird's-eye preview is a PNG of the grid (2 px per cell) plus the legend panel.
+    let bev = image::open(ds.join(format!("previews/{first}_bev.png"))).unwrap();
+    assert_eq!(
+        (bev.width(), bev.height()),
+        (250 * 2 + labeler::dataset::birdseye::LEGEND_W, 400 * 2)
+    );
     check_kitti_sequence(&ds, &state);
     let train = std::fs::read_to_string(ds.join("splits/train.txt")).unwrap();
     let val = std::fs::read_to_string(ds.join("splits/val.txt")).unwrap();

@@ -88,7 +88,7 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
 
     fs::write(
         dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\n",
+        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n",
     )
     .unwrap();
     let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "2m"]));

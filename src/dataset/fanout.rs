@@ -44,6 +44,13 @@ pub enum FanoutError {
         #[source]
         source: PreviewError,
     },
+    /// The source names the file.
+    #[error("cannot write the bird's-eye preview")]
+    Birdseye {
+        file: String,
+        #[source]
+        source: super::birdseye::BirdseyeError,
+    },
     #[error("cannot write the SemanticKITTI files of {scan}")]
     Kitti {
         scan: String,
@@ -143,16 +150,34 @@ impl ScanOutputs<'_> {
             })?;
             files.push(rel);
         }
-        if cfg.dataset.grids {
+        if cfg.dataset.grids || cfg.dataset.birdseye {
             let pose = crate::grid::Pose {
                 east_m,
                 north_m,
                 yaw_rad,
             };
             let cells = crate::grid::ground_truth_map(self.spec, &pose, self.road);
-            let rel = format!("grids/{name}.npy");
-            crate::grid::write_npy_with(&dir.join(&rel), self.spec, &cells, d).map_err(io(&rel))?;
-            files.push(rel);
+            if cfg.dataset.grids {
+                let rel = format!("grids/{name}.npy");
+                crate::grid::write_npy_with(&dir.join(&rel), self.spec, &cells, d)
+                    .map_err(io(&rel))?;
+                files.push(rel);
+            }
+            if cfg.dataset.birdseye {
+                let rel = format!("previews/{name}_bev.png");
+                super::birdseye::write_birdseye_with(
+                    &dir.join(&rel),
+                    self.spec,
+                    &cells,
+                    &labelled,
+                    d,
+                )
+                .map_err(|source| FanoutError::Birdseye {
+                    file: rel.clone(),
+                    source,
+                })?;
+                files.push(rel);
+            }
         }
         if self.exports.contains(&Export::Kitti) {
             let k = super::kitti::write_kitti_with(&dir.join("kitti"), &labelled, d).map_err(

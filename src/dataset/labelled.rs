@@ -19,7 +19,7 @@ pub const LABELLED_CHANNELS: [&str; 12] = [
 ];
 
 /// One labelled scan, range image + flat points, as the pipeline produces it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct LabelledScan {
     /// File stem, e.g. "roundabout_s7_000123".
     pub name: String,

@@ -1,6 +1,7 @@
 //! Output writers. Every file is written to a temporary name beside its target, synced, then
 //! renamed, so an interrupted run never leaves a half-written output under the final name.
 
+pub mod birdseye;
 pub mod fanout;
 pub mod kitti;
 pub mod labelled;
@@ -26,6 +27,9 @@ pub struct DatasetConfig {
     pub previews: bool,
     /// Map-derived ground-truth grid around every labelled scan (grids/, [grid] size). Default true.
     pub grids: bool,
+    /// Bird's-eye PNG of every labelled scan over its ground-truth grid
+    /// (previews/NAME_bev.png). Default true.
+    pub birdseye: bool,
 }
 
 impl Default for DatasetConfig {
@@ -34,6 +38,7 @@ impl Default for DatasetConfig {
             exports: Vec::new(),
             previews: true,
             grids: true,
+            birdseye: true,
         }
     }
 }

@@ -378,7 +378,7 @@ fn finite_segments(
     out
 }
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // DejaVu Sans is a valid TrueType font; a failure would only leave text undrawn.
