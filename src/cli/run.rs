@@ -54,7 +54,9 @@ pub struct RunArgs {
     #[arg(long)]
     pub compensation: Option<motion::Compensation>,
     /// Extra exports, comma-separated: kitti (SemanticKITTI velodyne/labels/probs), las
-    /// (LAS 1.4 with P(road) and ground as extra bytes). Adds to [dataset] exports.
+    /// (LAS 1.4 with P(road) and ground as extra bytes), foxglove (foxglove/RECORDING.mcap:
+    /// labelled clouds, ground-truth grids, GNSS fixes, transforms and road edges with
+    /// Foxglove's schemas). Adds to [dataset] exports.
     #[arg(long, value_delimiter = ',')]
     pub export: Vec<Export>,
     /// Relabel every recording even when nothing changed.
@@ -132,7 +134,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         exports.push(
             <Export as clap::ValueEnum>::from_str(e, false).map_err(|_| {
                 UsageError(format!(
-                    "[dataset] exports: unknown export {e:?} (kitti, las)"
+                    "[dataset] exports: unknown export {e:?} (kitti, las, foxglove)"
                 ))
             })?,
         );

@@ -25,6 +25,8 @@ pub enum Export {
     Kitti,
     /// LAS 1.4 with P(road) and ground as extra bytes.
     Las,
+    /// One MCAP per recording with Foxglove schemas (foxglove/RECORDING.mcap).
+    Foxglove,
 }
 
 /// A per-scan file that could not be written.
@@ -51,6 +53,9 @@ pub enum FanoutError {
         #[source]
         source: super::birdseye::BirdseyeError,
     },
+    /// The source names the file.
+    #[error("cannot write the Foxglove export")]
+    Foxglove(#[source] super::foxglove::FoxgloveError),
     #[error("cannot write the SemanticKITTI files of {scan}")]
     Kitti {
         scan: String,
@@ -79,6 +84,10 @@ pub struct ScanOutputs<'a> {
     pub road: &'a RoadMap,
     pub spec: &'a GridSpec,
     pub durability: super::Durability,
+    /// The recording's Foxglove MCAP (with `--export foxglove`) and the map projection that
+    /// turns scan positions into latitude / longitude for it.
+    pub foxglove: Option<&'a super::foxglove::FoxgloveExport>,
+    pub projector: &'a crate::geo::Projector,
 }
 
 /// Number of leading channels whose sums make the train statistics.
@@ -150,16 +159,17 @@ impl ScanOutputs<'_> {
             })?;
             files.push(rel);
         }
-        if cfg.dataset.grids || cfg.dataset.birdseye {
+        let mut cells = None;
+        if cfg.dataset.grids || cfg.dataset.birdseye || self.foxglove.is_some() {
             let pose = crate::grid::Pose {
                 east_m,
                 north_m,
                 yaw_rad,
             };
-            let cells = crate::grid::ground_truth_map(self.spec, &pose, self.road);
+            let cells_ = crate::grid::ground_truth_map(self.spec, &pose, self.road);
             if cfg.dataset.grids {
                 let rel = format!("grids/{name}.npy");
-                crate::grid::write_npy_with(&dir.join(&rel), self.spec, &cells, d)
+                crate::grid::write_npy_with(&dir.join(&rel), self.spec, &cells_, d)
                     .map_err(io(&rel))?;
                 files.push(rel);
             }
@@ -168,7 +178,7 @@ impl ScanOutputs<'_> {
                 super::birdseye::write_birdseye_with(
                     &dir.join(&rel),
                     self.spec,
-                    &cells,
+                    &cells_,
                     &labelled,
                     d,
                 )
@@ -178,6 +188,11 @@ impl ScanOutputs<'_> {
                 })?;
                 files.push(rel);
             }
+            cells = Some(cells_);
+        }
+        if let Some(fx) = self.foxglove {
+            let lat_lon = self.projector.inverse(east_m, north_m).ok();
+            fx.scan(&labelled, self.spec, cells.as_deref(), lat_lon);
         }
         if self.exports.contains(&Export::Kitti) {
             let k = super::kitti::write_kitti_with(&dir.join("kitti"), &labelled, d).map_err(

@@ -3,6 +3,7 @@
 
 pub mod birdseye;
 pub mod fanout;
+pub mod foxglove;
 pub mod kitti;
 pub mod labelled;
 pub mod las;
@@ -21,7 +22,8 @@ pub mod store;
 #[serde(default, deny_unknown_fields)]
 pub struct DatasetConfig {
     /// Extra exports of every labelled scan: "kitti" (SemanticKITTI velodyne/labels/probs),
-    /// "las" (LAS 1.4 with P(road) and ground as extra bytes). Default [] (`--export` adds).
+    /// "las" (LAS 1.4 with P(road) and ground as extra bytes), "foxglove" (one MCAP per
+    /// recording with Foxglove schemas). Default [] (`--export` adds).
     pub exports: Vec<String>,
     /// PNG preview of every labelled range image (previews/). Default true.
     pub previews: bool,
@@ -46,9 +48,9 @@ impl Default for DatasetConfig {
 impl DatasetConfig {
     pub fn validate(&self) -> Result<(), String> {
         for e in &self.exports {
-            if e != "kitti" && e != "las" {
+            if e != "kitti" && e != "las" && e != "foxglove" {
                 return Err(format!(
-                    "exports: unknown export {e:?}, expected \"kitti\" or \"las\""
+                    "exports: unknown export {e:?}, expected \"kitti\", \"las\" or \"foxglove\""
                 ));
             }
         }

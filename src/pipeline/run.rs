@@ -22,6 +22,7 @@ use super::label::{label_scan, labelled_channels, LabelSetup, ScanMotion};
 use super::selection::SelectionPlan;
 use crate::config::Config;
 use crate::dataset::fanout::{Export, FanoutError, ScanOutputs};
+use crate::dataset::foxglove::FoxgloveExport;
 use crate::dataset::lock::{Access, DatasetLock, LockError};
 use crate::dataset::manifest::{self, FinalizeInputs, ImageLayout, Manifest, ManifestError};
 use crate::dataset::store::{self, RecordingState, ScanMeta, Store};
@@ -370,6 +371,11 @@ struct Job {
     motion: ScanMotion,
 }
 
+/// The Foxglove export of a recording, relative to the dataset.
+fn foxglove_rel(recording: &str) -> String {
+    format!("foxglove/{recording}.mcap")
+}
+
 /// The absolute folder holding `path` (a recording or a map), for the manifest.
 fn folder_of(path: Option<&Path>) -> Option<String> {
     let abs = std::fs::canonicalize(path?).ok()?;
@@ -406,6 +412,12 @@ fn label_recording(
     };
     let spec = cfg.grid.spec();
     let channels = labelled_channels();
+    let foxglove = if plan.exports.contains(&Export::Foxglove) {
+        let path = store.staging_dir.join(foxglove_rel(&f.id));
+        Some(FoxgloveExport::create(&path, &drive.road, &crs).map_err(FanoutError::Foxglove)?)
+    } else {
+        None
+    };
     let outputs = ScanOutputs {
         dir: &store.staging_dir,
         recording: &f.id,
@@ -416,6 +428,8 @@ fn label_recording(
         road: &drive.road,
         spec: &spec,
         durability,
+        foxglove: foxglove.as_ref(),
+        projector: &drive.projector,
     };
     let selection = SelectionPlan::new(cfg, &drive.track, &drive.trajectory, drive.road.extent_m());
 
@@ -456,6 +470,14 @@ fn label_recording(
     );
     let mut metas = metas;
     metas.sort_by_key(|m| m.scan_index);
+    if let Some(fx) = foxglove {
+        fx.finish().map_err(FanoutError::Foxglove)?;
+        // A per-recording file, indexed under the recording's first scan so that incremental
+        // runs carry it with the recording.
+        if let Some(first) = metas.first_mut() {
+            first.files.push(foxglove_rel(&f.id));
+        }
+    }
     let decoded = &selected.decoded;
     let (inputs, trajectory) = (&drive.inputs, &drive.trajectory);
     Ok(RecordingState {
