@@ -16,7 +16,10 @@ fn the_python_loader_reads_what_run_wrote() {
         Ok(o) => {
             eprintln!(
                 "skipped: python3 lacks numpy or pyarrow: {}",
-                String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("")
+                String::from_utf8_lossy(&o.stderr)
+                    .lines()
+                    .last()
+                    .unwrap_or("")
             );
             return;
         }
@@ -37,7 +40,10 @@ fn the_python_loader_reads_what_run_wrote() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/test_labeler_dataset.py");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/python/test_labeler_dataset.py"
+    );
     let out = Command::new("python3")
         .arg(script)
         .arg(dir.join("out/dataset"))
