@@ -131,8 +131,13 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
         &models.join(","),
         "--out",
         "roadmap",
+        "--foxglove",
     ]));
     eprintln!("roadmap: {rm} ({:.1} s)", t_all.elapsed().as_secs_f64());
+    check_foxglove(
+        &dir.join("roadmap"),
+        rm["mapped"].as_u64().unwrap() as usize,
+    );
 
     // Truth.
     let rows = truth::read_scans(&dir.join(format!("truth/{stem}.truth_scans.parquet"))).unwrap();
@@ -313,4 +318,41 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
         "too few crossed cells: {crossed_cells}"
     );
     assert!(kept_frac >= 0.9, "crossed road kept {kept_frac}");
+}
+
+/// `roadmap --foxglove`: one foxglove.Grid and one SceneUpdate per mapped rotation; the first
+/// grid's m_road equals roadgrid/000000.npy re-laid out (Foxglove columns along +x).
+fn check_foxglove(out: &Path, mapped: usize) {
+    use foxglove::messages::Grid;
+    use foxglove::Decode;
+    let bytes = fs::read(out.join("roadmap.mcap")).unwrap();
+    let mut grids = Vec::new();
+    let mut counts: HashMap<String, usize> = HashMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap().name.clone();
+        *counts
+            .entry(format!("{} {schema}", m.channel.topic))
+            .or_default() += 1;
+        if m.channel.topic == "/road_grid" {
+            grids.push((m.log_time, Grid::decode(&m.data[..]).unwrap()));
+        }
+    }
+    assert_eq!(counts["/road_grid foxglove.Grid"], mapped, "{counts:?}");
+    assert_eq!(
+        counts["/objects foxglove.SceneUpdate"], mapped,
+        "{counts:?}"
+    );
+    assert_eq!(counts["/tf foxglove.FrameTransform"], mapped, "{counts:?}");
+    grids.sort_by_key(|g| g.0);
+    let g = &grids[0].1;
+    let (shape, v) = read_npy_f32(&out.join("roadgrid/000000.npy")).unwrap();
+    let (rows, cols) = (shape[0], shape[1]);
+    assert_eq!(g.column_count as usize, rows);
+    assert_eq!(g.cell_stride, 12);
+    for (r, c) in [(0, 0), (rows / 2, cols / 3), (rows - 1, cols - 1)] {
+        let k = ((cols - 1 - c) * rows + (rows - 1 - r)) * 12;
+        let m_road = f32::from_le_bytes(g.data[k..k + 4].try_into().unwrap());
+        assert_eq!(m_road, v[(r * cols + c) * shape[2]], "cell ({r}, {c})");
+    }
 }

@@ -48,6 +48,11 @@ pub struct RoadmapArgs {
     /// Stop after this many seconds of recording (default: to the end).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
+    /// Also write DIR/roadmap.mcap for Foxglove: per rotation the road grid (m_road,
+    /// m_not_road, m_omega) as foxglove.Grid, the road objects as foxglove.SceneUpdate cubes
+    /// and the odometry as foxglove.FrameTransform.
+    #[arg(long)]
+    pub foxglove: bool,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -128,6 +133,13 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     let (mut sum_used, mut sum_conflict) = (0f64, 0f64);
     let mut write_err: Option<anyhow::Error> = None;
 
+    let fx = if args.foxglove {
+        Some(crate::dataset::foxglove::RoadmapFoxglove::create(
+            &args.out.join("roadmap.mcap"),
+        )?)
+    } else {
+        None
+    };
     let mut on_scan = |scan: Scan| -> Result<(), String> {
         s.rotations += 1;
         let t0 = *first_ns.get_or_insert(scan.start_ns);
@@ -142,6 +154,9 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         bar.inc(1);
         let MappedRotation { report, pose } = mapping.step(&scan);
         let grid = mapping.mapper();
+        if let Some(fx) = &fx {
+            fx.rotation(scan.start_ns, grid.road_grid(), &report.objects, pose);
+        }
 
         let index = s.mapped;
         let name = format!("{index:06}");
@@ -194,6 +209,9 @@ pub fn run(args: RoadmapArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     bar.finish_and_clear();
     if let Some(e) = write_err {
         return Err(e);
+    }
+    if let Some(fx) = fx {
+        fx.finish()?;
     }
     let decoded = decoded.with_context(|| shown.clone())?;
     if s.mapped == 0 {

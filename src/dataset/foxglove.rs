@@ -21,9 +21,9 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Once};
 
 use foxglove::messages::{
-    line_primitive, location_fix, packed_element_field::NumericType, Color, FrameTransform, Grid,
-    LinePrimitive, LocationFix, PackedElementField, Point3, PointCloud, Pose, Quaternion,
-    SceneEntity, SceneUpdate, Timestamp, Vector2, Vector3,
+    line_primitive, location_fix, packed_element_field::NumericType, Color, CubePrimitive,
+    FrameTransform, Grid, LinePrimitive, LocationFix, PackedElementField, Point3, PointCloud, Pose,
+    Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector2, Vector3,
 };
 use foxglove::{Channel, Context, McapWriter, McapWriterHandle};
 
@@ -78,23 +78,7 @@ fn field(name: &str, offset: u32, t: NumericType) -> PackedElementField {
 impl FoxgloveExport {
     /// Open `path` (written under a temporary name; [`FoxgloveExport::finish`] renames it).
     pub fn create(path: &Path, road: &RoadMap, crs: &str) -> Result<Self, FoxgloveError> {
-        let tmp = super::temp_path(path);
-        let io = |source| FoxgloveError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(io)?;
-        }
-        let file = std::fs::File::create(&tmp).map_err(io)?;
-        let ctx = Context::new();
-        let handle = McapWriter::new()
-            .context(&ctx)
-            .create(BufWriter::new(file))
-            .map_err(|e| FoxgloveError::Mcap {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?;
+        let (tmp, handle, ctx) = open(path)?;
         let ext = road.extent_m();
         let origin = [ext[0].floor(), ext[1].floor()];
         let meta = |b: foxglove::ChannelBuilder| {
@@ -160,34 +144,13 @@ impl FoxgloveExport {
         };
         self.cloud.log_with_time(&cloud, ns);
         if let Some(cells) = cells.filter(|c| c.len() == spec.rows * spec.cols) {
-            // Foxglove grids run columns along +x and rows along +y from the origin corner;
-            // ours run rows backwards from the front and columns rightwards from the left.
-            let (nx, ny) = (spec.rows, spec.cols);
-            let mut g = vec![0u8; nx * ny];
-            for (r, row) in cells.chunks_exact(spec.cols).enumerate() {
-                for (c, &v) in row.iter().enumerate() {
-                    g[(ny - 1 - c) * nx + (nx - 1 - r)] = v;
-                }
-            }
-            let res = spec.resolution_m;
-            let grid = Grid {
-                timestamp: Some(t),
-                frame_id: "lidar".into(),
-                pose: Some(Pose {
-                    position: Some(Vector3 {
-                        x: -0.5 * nx as f64 * res,
-                        y: -0.5 * ny as f64 * res,
-                        z: 0.0,
-                    }),
-                    orientation: Some(unit_quaternion()),
-                }),
-                column_count: nx as u32,
-                cell_size: Some(Vector2 { x: res, y: res }),
-                row_stride: nx as u32,
-                cell_stride: 1,
-                fields: vec![field("class", 0, NumericType::Uint8)],
-                data: g.into(),
-            };
+            let grid = foxglove_grid(
+                spec,
+                t,
+                relayout(spec, cells),
+                vec![field("class", 0, NumericType::Uint8)],
+                1,
+            );
             self.grid.log_with_time(&grid, ns);
         }
         if let Some((lat, lon)) = lat_lon_deg {
@@ -267,24 +230,206 @@ impl FoxgloveExport {
 
     /// Close the file and move it to its final name; returns that path.
     pub fn finish(self) -> Result<PathBuf, FoxgloveError> {
-        let path = self.path.clone();
-        let mcap = |e: foxglove::FoxgloveError| FoxgloveError::Mcap {
-            path: path.clone(),
-            message: e.to_string(),
-        };
-        let w = self.handle.close().map_err(mcap)?;
-        let file = w.into_inner().map_err(|e| FoxgloveError::Io {
-            path: path.clone(),
-            source: e.into_error(),
-        })?;
-        let io = |source| FoxgloveError::Io {
-            path: path.clone(),
-            source,
-        };
-        file.sync_all().map_err(io)?;
-        std::fs::rename(&self.tmp, &path).map_err(io)?;
-        Ok(path)
+        close(self.handle, &self.tmp, &self.path)
     }
+}
+
+/// Cells of a grid in this project's layout (row 0 forward, column 0 left) in Foxglove's
+/// (columns along +x, rows along +y from the origin corner).
+fn relayout<T: Copy + Default>(spec: &GridSpec, cells: &[T]) -> Vec<T> {
+    let (nx, ny) = (spec.rows, spec.cols);
+    let mut g = vec![T::default(); nx * ny];
+    for (r, row) in cells.chunks_exact(spec.cols).enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            g[(ny - 1 - c) * nx + (nx - 1 - r)] = v;
+        }
+    }
+    g
+}
+
+/// A grid centred on the LiDAR, in its frame.
+fn foxglove_grid(
+    spec: &GridSpec,
+    t: Timestamp,
+    data: Vec<u8>,
+    fields: Vec<PackedElementField>,
+    cell_stride: u32,
+) -> Grid {
+    let (nx, ny, res) = (spec.rows, spec.cols, spec.resolution_m);
+    Grid {
+        timestamp: Some(t),
+        frame_id: "lidar".into(),
+        pose: Some(Pose {
+            position: Some(Vector3 {
+                x: -0.5 * nx as f64 * res,
+                y: -0.5 * ny as f64 * res,
+                z: 0.0,
+            }),
+            orientation: Some(unit_quaternion()),
+        }),
+        column_count: nx as u32,
+        cell_size: Some(Vector2 { x: res, y: res }),
+        row_stride: nx as u32 * cell_stride,
+        cell_stride,
+        fields,
+        data: data.into(),
+    }
+}
+
+/// `labeler roadmap --foxglove FILE`: per rotation the evidential road grid (`/road_grid`,
+/// `foxglove.Grid` with float32 m_road, m_not_road, m_omega) and the road objects
+/// (`/objects`, `foxglove.SceneUpdate` cubes) in frame `lidar`, and the CAN odometry (`/tf`,
+/// `odom` → `lidar`).
+pub struct RoadmapFoxglove {
+    path: PathBuf,
+    tmp: PathBuf,
+    handle: McapWriterHandle<BufWriter<std::fs::File>>,
+    _ctx: Arc<Context>,
+    grid: Channel<Grid>,
+    objects: Channel<SceneUpdate>,
+    tf: Channel<FrameTransform>,
+}
+
+impl RoadmapFoxglove {
+    pub fn create(path: &Path) -> Result<Self, FoxgloveError> {
+        let (tmp, handle, ctx) = open(path)?;
+        Ok(RoadmapFoxglove {
+            path: path.to_path_buf(),
+            tmp,
+            grid: ctx.channel_builder("/road_grid").build(),
+            objects: ctx.channel_builder("/objects").build(),
+            tf: ctx.channel_builder("/tf").build(),
+            handle,
+            _ctx: ctx,
+        })
+    }
+
+    /// One mapped rotation: `odom` = [x_m, y_m, yaw_rad] of the LiDAR in the odometry frame.
+    pub fn rotation(
+        &self,
+        stamp_ns: i64,
+        grid: &crate::evidential::mapper::RoadGrid,
+        objects: &[crate::evidential::mapper::GridObject],
+        odom: [f64; 3],
+    ) {
+        let (t, ns) = (stamp(stamp_ns), stamp_ns.max(0) as u64);
+        let spec = &grid.spec;
+        let n = spec.rows * spec.cols;
+        if grid.road.len() == n && grid.not_road.len() == n && grid.omega.len() == n {
+            let cells: Vec<[f32; 3]> = (0..n)
+                .map(|i| [grid.road[i], grid.not_road[i], grid.omega[i]])
+                .collect();
+            let data: Vec<u8> = relayout(spec, &cells)
+                .iter()
+                .flat_map(|c| c.iter().flat_map(|v| v.to_le_bytes()))
+                .collect();
+            let fields = vec![
+                field("m_road", 0, NumericType::Float32),
+                field("m_not_road", 4, NumericType::Float32),
+                field("m_omega", 8, NumericType::Float32),
+            ];
+            self.grid
+                .log_with_time(&foxglove_grid(spec, t, data, fields, 12), ns);
+        }
+        let cubes = objects
+            .iter()
+            .map(|o| CubePrimitive {
+                pose: Some(Pose {
+                    position: Some(Vector3 {
+                        x: 0.5 * (o.min_x_m + o.max_x_m),
+                        y: 0.5 * (o.min_y_m + o.max_y_m),
+                        z: 0.75,
+                    }),
+                    orientation: Some(unit_quaternion()),
+                }),
+                size: Some(Vector3 {
+                    x: (o.max_x_m - o.min_x_m).max(spec.resolution_m),
+                    y: (o.max_y_m - o.min_y_m).max(spec.resolution_m),
+                    z: 1.5,
+                }),
+                color: Some(Color {
+                    r: 0.95,
+                    g: 0.3,
+                    b: 0.25,
+                    a: 0.6,
+                }),
+            })
+            .collect();
+        let update = SceneUpdate {
+            deletions: vec![],
+            entities: vec![SceneEntity {
+                timestamp: Some(t),
+                frame_id: "lidar".into(),
+                id: "road_objects".into(),
+                cubes,
+                ..Default::default()
+            }],
+        };
+        self.objects.log_with_time(&update, ns);
+        let (s, c) = (0.5 * odom[2]).sin_cos();
+        let tf = FrameTransform {
+            timestamp: Some(t),
+            parent_frame_id: "odom".into(),
+            child_frame_id: "lidar".into(),
+            translation: Some(Vector3 {
+                x: odom[0],
+                y: odom[1],
+                z: 0.0,
+            }),
+            rotation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: s,
+                w: c,
+            }),
+        };
+        self.tf.log_with_time(&tf, ns);
+    }
+
+    /// Close the file and move it to its final name; returns that path.
+    pub fn finish(self) -> Result<PathBuf, FoxgloveError> {
+        close(self.handle, &self.tmp, &self.path)
+    }
+}
+
+/// A new MCAP writer on a temporary name beside `path`.
+fn open(path: &Path) -> Result<(PathBuf, Writer, Arc<Context>), FoxgloveError> {
+    let tmp = super::temp_path(path);
+    let io = |source| FoxgloveError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(io)?;
+    }
+    let file = std::fs::File::create(&tmp).map_err(io)?;
+    let ctx = Context::new();
+    let handle = McapWriter::new()
+        .context(&ctx)
+        .create(BufWriter::new(file))
+        .map_err(|e| FoxgloveError::Mcap {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    Ok((tmp, handle, ctx))
+}
+
+type Writer = McapWriterHandle<BufWriter<std::fs::File>>;
+
+/// Close, sync and move to the final name.
+fn close(handle: Writer, tmp: &Path, path: &Path) -> Result<PathBuf, FoxgloveError> {
+    let w = handle.close().map_err(|e| FoxgloveError::Mcap {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let io = |source| FoxgloveError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = w.into_inner().map_err(|e| io(e.into_error()))?;
+    file.sync_all().map_err(io)?;
+    std::fs::rename(tmp, path).map_err(io)?;
+    Ok(path.to_path_buf())
 }
 
 /// Exterior and interior rings of the road area, map CRS metres.
