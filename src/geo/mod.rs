@@ -265,6 +265,43 @@ fn check_range(lat_deg: f64, lon_deg: f64) -> Result<(), GeoError> {
     }
 }
 
+/// GeographicLib's `LocalCartesian` (Autoware's `LocalCartesian` projector): east, north, up
+/// metres in the plane tangent to the WGS 84 ellipsoid at an origin (lat, lon degrees, height
+/// metres) → WGS 84 (lat, lon degrees, ellipsoidal height metres).
+pub fn local_cartesian_inverse(origin: [f64; 3], enu_m: [f64; 3]) -> (f64, f64, f64) {
+    let ell = datum::Ellipsoid::WGS84;
+    let (phi, lam) = (origin[0].to_radians(), origin[1].to_radians());
+    let o = ell.cartesian(phi, lam, origin[2]);
+    let (sp, cp) = phi.sin_cos();
+    let (sl, cl) = lam.sin_cos();
+    let [e, n, u] = enu_m;
+    // Columns of the ENU → ECEF rotation: east, north, up unit vectors.
+    let d = [
+        -sl * e - sp * cl * n + cp * cl * u,
+        cl * e - sp * sl * n + cp * sl * u,
+        cp * n + sp * u,
+    ];
+    let (lat, lon, h) = ell.geodetic([o[0] + d[0], o[1] + d[1], o[2] + d[2]]);
+    (lat.to_degrees(), lon.to_degrees(), h)
+}
+
+/// Inverse of [`local_cartesian_inverse`]: WGS 84 (lat, lon degrees, height metres) → east,
+/// north, up metres at `origin`.
+pub fn local_cartesian_forward(origin: [f64; 3], llh: [f64; 3]) -> [f64; 3] {
+    let ell = datum::Ellipsoid::WGS84;
+    let (phi, lam) = (origin[0].to_radians(), origin[1].to_radians());
+    let o = ell.cartesian(phi, lam, origin[2]);
+    let p = ell.cartesian(llh[0].to_radians(), llh[1].to_radians(), llh[2]);
+    let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+    let (sp, cp) = phi.sin_cos();
+    let (sl, cl) = lam.sin_cos();
+    [
+        -sl * d[0] + cl * d[1],
+        -sp * cl * d[0] - sp * sl * d[1] + cp * d[2],
+        cp * cl * d[0] + cp * sl * d[1] + sp * d[2],
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

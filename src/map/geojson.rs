@@ -105,5 +105,7 @@ pub fn parse(bytes: &[u8], _rules: &ClassRules) -> Result<SourceMap, MapError> {
         regulatory_elements: 0,
         nodes: 0,
         ways: 0,
+        repairs: Vec::new(),
+        projector_file: None,
     })
 }

@@ -12,7 +12,10 @@ use std::collections::{BTreeMap, HashMap};
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
 
-use super::{ClassRules, Feature, LatLon, MapError, MapFormat, Shape, SourceMap};
+use super::autoware::{LocalFrame, LocalPoint};
+use super::{
+    ClassRules, Feature, LatLon, MapError, MapFormat, Repair, RepairKind, Shape, SourceMap,
+};
 
 #[derive(Debug, Default)]
 struct Relation {
@@ -108,8 +111,98 @@ fn is_live(attrs: &[(String, String)]) -> bool {
     get(attrs, "action") != Some("delete") && get(attrs, "visible") != Some("false")
 }
 
-/// Parse a Lanelet2 OSM document.
+/// A node as read: WGS 84 position (from local coordinates when a frame is given), `ele`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawNode {
+    pub pos: LatLon,
+    /// `ele` tag, metres; None when absent.
+    pub ele_m: Option<f64>,
+}
+
+/// A relation as read: members (type, ref, role) and tags.
+pub type RawRelation = (Vec<(String, i64, String)>, HashMap<String, String>);
+
+/// The OSM elements as read, before lanelets and areas are built (for `map check`).
+#[derive(Debug, Default)]
+pub struct RawOsm {
+    pub nodes: HashMap<i64, RawNode>,
+    pub ways: HashMap<i64, Vec<i64>>,
+    /// Relations: members (type, ref, role) and tags.
+    pub relations: BTreeMap<i64, RawRelation>,
+    /// (element kind, id) of every id seen more than once; the last one read is kept.
+    pub duplicates: Vec<(&'static str, i64)>,
+    /// Nodes whose position came from `local_x`/`local_y`.
+    pub local_nodes: usize,
+}
+
+/// Parse a Lanelet2 OSM document (lat/lon authoritative).
 pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
+    parse_with(bytes, rules, None)
+}
+
+/// Parse a Lanelet2 OSM document; with `frame`, nodes' `local_x`/`local_y` (and `mgrs_code`)
+/// define their position, as Autoware's loader does.
+pub fn parse_with(
+    bytes: &[u8],
+    rules: &ClassRules,
+    frame: Option<&LocalFrame>,
+) -> Result<SourceMap, MapError> {
+    let raw = read_raw(bytes, frame)?;
+    build(&raw, rules)
+}
+
+fn node_of(
+    id: i64,
+    ll: Option<LatLon>,
+    tags: &HashMap<String, String>,
+    frame: Option<&LocalFrame>,
+    local_nodes: &mut usize,
+) -> Result<RawNode, MapError> {
+    let element = || format!("node {id}");
+    let num = |key: &'static str| -> Result<Option<f64>, MapError> {
+        match tags.get(key) {
+            None => Ok(None),
+            Some(v) => match v.trim().parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(Some(x)),
+                _ => Err(attr_err(
+                    element(),
+                    key,
+                    format!("= {v:?} is not a finite number"),
+                )),
+            },
+        }
+    };
+    let ele_m = num("ele")?;
+    if let Some(frame) = frame {
+        if let (Some(x_m), Some(y_m)) = (num("local_x")?, num("local_y")?) {
+            let p = LocalPoint {
+                x_m,
+                y_m,
+                ele_m: ele_m.unwrap_or(0.0),
+                mgrs_code: tags.get("mgrs_code").cloned(),
+            };
+            let (lat_deg, lon_deg) = frame
+                .to_latlon(&p)
+                .map_err(|problem| attr_err(element(), "local_x", problem))?;
+            *local_nodes += 1;
+            return Ok(RawNode {
+                pos: LatLon { lat_deg, lon_deg },
+                ele_m,
+            });
+        }
+    }
+    let pos = ll.ok_or_else(|| {
+        attr_err(
+            element(),
+            "lat",
+            "is missing (and no local_x/local_y with a projector file)".into(),
+        )
+    })?;
+    Ok(RawNode { pos, ele_m })
+}
+
+/// Read nodes, ways and relations.
+pub fn read_raw(bytes: &[u8], frame: Option<&LocalFrame>) -> Result<RawOsm, MapError> {
     let text = std::str::from_utf8(bytes).map_err(|e| MapError::Xml {
         offset: e.valid_up_to() as u64,
         message: "not UTF-8".into(),
@@ -117,11 +210,12 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
     let mut reader = Reader::from_str(text);
     reader.config_mut().trim_text(true);
 
-    let mut nodes: HashMap<i64, LatLon> = HashMap::new();
-    let mut ways: HashMap<i64, Vec<i64>> = HashMap::new();
+    let mut raw = RawOsm::default();
     let mut relations: BTreeMap<i64, Relation> = BTreeMap::new();
     let mut open = Open::None;
     let mut saw_osm = false;
+    // The node being read: id, lat/lon when given, tags.
+    let mut node: Option<(i64, Option<LatLon>, HashMap<String, String>)> = None;
 
     loop {
         let offset = reader.buffer_position();
@@ -136,6 +230,15 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
                 let name = e.name();
                 if matches!(name.as_ref(), "node" | "way" | "relation") {
                     open = Open::None;
+                }
+                if name.as_ref() != "node" {
+                    continue;
+                }
+                if let Some((id, ll, tags)) = node.take() {
+                    let n = node_of(id, ll, &tags, frame, &mut raw.local_nodes)?;
+                    if raw.nodes.insert(id, n).is_some() {
+                        raw.duplicates.push(("node", id));
+                    }
                 }
                 continue;
             }
@@ -154,30 +257,47 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
                 } else {
                     match name.as_ref() {
                         "node" => {
-                            let lat_deg = parse_deg(&attrs, "lat", 90.0, id)?;
-                            let lon_deg = parse_deg(&attrs, "lon", 180.0, id)?;
-                            nodes.insert(id, LatLon { lat_deg, lon_deg });
+                            // With a frame, lat/lon may be absent (local coordinates rule).
+                            let deg = |k, lim| match (frame, get(&attrs, k)) {
+                                (Some(_), None) => Ok(None),
+                                _ => parse_deg(&attrs, k, lim, id).map(Some),
+                            };
+                            let ll = match (deg("lat", 90.0)?, deg("lon", 180.0)?) {
+                                (Some(lat_deg), Some(lon_deg)) => Some(LatLon { lat_deg, lon_deg }),
+                                _ => None,
+                            };
+                            node = Some((id, ll, HashMap::new()));
                             Open::Node
                         }
                         "way" => {
-                            ways.insert(id, Vec::new());
+                            if raw.ways.insert(id, Vec::new()).is_some() {
+                                raw.duplicates.push(("way", id));
+                            }
                             Open::Way(id)
                         }
                         _ => {
-                            relations.insert(id, Relation::default());
+                            if relations.insert(id, Relation::default()).is_some() {
+                                raw.duplicates.push(("relation", id));
+                            }
                             Open::Relation(id)
                         }
                     }
                 };
                 if is_empty {
                     open = Open::None;
+                    if let Some((id, ll, tags)) = node.take() {
+                        let n = node_of(id, ll, &tags, frame, &mut raw.local_nodes)?;
+                        if raw.nodes.insert(id, n).is_some() {
+                            raw.duplicates.push(("node", id));
+                        }
+                    }
                 }
             }
             "nd" => {
                 if let Open::Way(w) = open {
                     let attrs = attributes(e, offset)?;
                     let r = parse_ref(&attrs, format!("way {w} nd"))?;
-                    if let Some(list) = ways.get_mut(&w) {
+                    if let Some(list) = raw.ways.get_mut(&w) {
                         list.push(r);
                     }
                 }
@@ -194,12 +314,20 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
                 }
             }
             "tag" => {
-                if let Open::Relation(rid) = open {
-                    let attrs = attributes(e, offset)?;
-                    if let (Some(k), Some(v)) = (get(&attrs, "k"), get(&attrs, "v")) {
-                        if let Some(rel) = relations.get_mut(&rid) {
-                            rel.tags.insert(k.to_string(), v.to_string());
+                let attrs = attributes(e, offset)?;
+                if let (Some(k), Some(v)) = (get(&attrs, "k"), get(&attrs, "v")) {
+                    match open {
+                        Open::Relation(rid) => {
+                            if let Some(rel) = relations.get_mut(&rid) {
+                                rel.tags.insert(k.to_string(), v.to_string());
+                            }
                         }
+                        Open::Node => {
+                            if let Some((_, _, tags)) = node.as_mut() {
+                                tags.insert(k.to_string(), v.to_string());
+                            }
+                        }
+                        _ => {}
                     }
                 }
             }
@@ -212,6 +340,31 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
             message: "no <osm> root element: not a Lanelet2/OSM file".into(),
         });
     }
+    raw.relations = relations
+        .into_iter()
+        .map(|(id, r)| (id, (r.members, r.tags)))
+        .collect();
+    Ok(raw)
+}
+
+/// Lanelets and areas of the elements read; elements that cannot be built are skipped and
+/// reported in [`SourceMap::repairs`].
+pub fn build(raw: &RawOsm, rules: &ClassRules) -> Result<SourceMap, MapError> {
+    let nodes: HashMap<i64, LatLon> = raw.nodes.iter().map(|(k, n)| (*k, n.pos)).collect();
+    let ways = &raw.ways;
+    let relations: BTreeMap<i64, Relation> = raw
+        .relations
+        .iter()
+        .map(|(id, (m, t))| {
+            (
+                *id,
+                Relation {
+                    members: m.clone(),
+                    tags: t.clone(),
+                },
+            )
+        })
+        .collect();
 
     let resolve = |way: i64, relation: i64, role: &str| -> Result<Vec<LatLon>, MapError> {
         let refs = ways.get(&way).ok_or_else(|| MapError::MissingWay {
@@ -233,10 +386,20 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
     let mut by_subtype = BTreeMap::new();
     let mut areas = 0;
     let mut regulatory = 0;
+    let mut repairs = Vec::new();
+    // An element that cannot be built is skipped and reported, never the whole map refused.
+    let mut skip = |element: String, kind: RepairKind, e: MapError| {
+        repairs.push(Repair {
+            element,
+            kind,
+            detail: e.to_string(),
+        })
+    };
     for (&rid, rel) in &relations {
         match rel.tags.get("type").map(String::as_str) {
             Some("lanelet") => {
-                let bound = |role: &str| -> Result<Vec<LatLon>, MapError> {
+                let bound = |role: &str| -> Result<Vec<LatLon>, (RepairKind, MapError)> {
+                    let dangling = |e| (RepairKind::DanglingReference, e);
                     let ms: Vec<_> = rel
                         .members
                         .iter()
@@ -244,38 +407,47 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
                         .collect();
                     match ms.as_slice() {
                         [(_, w, _)] => {
-                            let pts = resolve(*w, rid, role)?;
+                            let pts = resolve(*w, rid, role).map_err(dangling)?;
                             if pts.len() < 2 {
-                                return Err(MapError::Lanelet {
-                                    lanelet: rid,
-                                    problem: format!(
-                                        "{role} bound (way {w}) has {} node(s), need at least 2",
-                                        pts.len()
-                                    ),
-                                });
+                                return Err((
+                                    RepairKind::TooFewPoints,
+                                    MapError::Lanelet {
+                                        lanelet: rid,
+                                        problem: format!(
+                                            "{role} bound (way {w}) has {} node(s), need at least 2",
+                                            pts.len()
+                                        ),
+                                    },
+                                ));
                             }
                             Ok(pts)
                         }
-                        [] => Err(MapError::Lanelet {
+                        [] => Err(dangling(MapError::Lanelet {
                             lanelet: rid,
                             problem: format!("has no {role} bound (member way with role {role:?})"),
-                        }),
-                        more => Err(MapError::Lanelet {
+                        })),
+                        more => Err(dangling(MapError::Lanelet {
                             lanelet: rid,
                             problem: format!("has {} {role} bounds, expected 1", more.len()),
-                        }),
+                        })),
                     }
                 };
-                let left = bound("left")?;
-                let right = bound("right")?;
                 let subtype = rel
                     .tags
                     .get("subtype")
                     .cloned()
                     .unwrap_or_else(|| "road".into());
                 *by_subtype.entry(subtype.clone()).or_insert(0) += 1;
+                let id = format!("lanelet {rid}");
+                let (left, right) = match (bound("left"), bound("right")) {
+                    (Ok(l), Ok(r)) => (l, r),
+                    (Err((kind, e)), _) | (_, Err((kind, e))) => {
+                        skip(id, kind, e);
+                        continue;
+                    }
+                };
                 features.push(Feature {
-                    id: format!("lanelet {rid}"),
+                    id,
                     class: rules.class_of(&subtype),
                     subtype,
                     shape: Shape::Lanelet { left, right },
@@ -284,55 +456,66 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
             Some("multipolygon") => {
                 areas += 1;
                 let subtype = rel.tags.get("subtype").cloned().unwrap_or_default();
-                let rings_of = |role: &str| -> Result<Vec<Vec<LatLon>>, MapError> {
+                let id = format!("area {rid}");
+                let rings_of = |role: &str| -> Result<Vec<Vec<LatLon>>, (RepairKind, MapError)> {
                     let mut parts = Vec::new();
                     for (_, w, r) in rel.members.iter().filter(|(_, _, r)| r == role) {
-                        let refs = ways.get(w).ok_or_else(|| MapError::MissingWay {
-                            relation: rid,
-                            way: *w,
-                            role: r.clone(),
+                        let refs = ways.get(w).ok_or_else(|| {
+                            (
+                                RepairKind::DanglingReference,
+                                MapError::MissingWay {
+                                    relation: rid,
+                                    way: *w,
+                                    role: r.clone(),
+                                },
+                            )
                         })?;
                         parts.push((*w, refs.clone()));
                     }
-                    stitch(rid, role, parts)?
+                    stitch(rid, role, parts)
+                        .map_err(|e| (RepairKind::UnclosedRing, e))?
                         .into_iter()
                         .map(|ring| {
                             ring.iter()
                                 .map(|(w, n)| {
-                                    nodes
-                                        .get(n)
-                                        .copied()
-                                        .ok_or(MapError::MissingNode { way: *w, node: *n })
+                                    nodes.get(n).copied().ok_or((
+                                        RepairKind::DanglingReference,
+                                        MapError::MissingNode { way: *w, node: *n },
+                                    ))
                                 })
                                 .collect()
                         })
                         .collect()
                 };
-                let outers = rings_of("outer")?;
-                let inners = rings_of("inner")?;
+                let (outers, inners) = match (rings_of("outer"), rings_of("inner")) {
+                    (Ok(o), Ok(i)) => (o, i),
+                    (Err((kind, e)), _) | (_, Err((kind, e))) => {
+                        skip(id, kind, e);
+                        continue;
+                    }
+                };
                 if outers.is_empty() {
-                    return Err(MapError::Area {
+                    let e = MapError::Area {
                         area: rid,
                         problem: "has no outer ring".into(),
-                    });
+                    };
+                    skip(id, RepairKind::DanglingReference, e);
+                    continue;
                 }
-                // Holes go to every outer ring; the union step sorts out which one holds them.
                 let mut polys: Vec<Vec<Vec<LatLon>>> =
                     outers.into_iter().map(|o| vec![o]).collect();
                 if polys.len() == 1 {
                     polys[0].extend(inners);
-                } else if !inners.is_empty() {
-                    return Err(MapError::Area {
-                        area: rid,
-                        problem: format!(
-                            "{} outer rings with {} inner rings: holes in multi-part areas are not supported",
-                            polys.len(),
-                            inners.len()
-                        ),
-                    });
+                } else {
+                    // Several outer rings: each hole goes to the outer ring that holds it.
+                    for h in inners {
+                        if let Some(p) = polys.iter_mut().find(|p| contains(&p[0], h[0])) {
+                            p.push(h);
+                        }
+                    }
                 }
                 features.push(Feature {
-                    id: format!("area {rid}"),
+                    id,
                     class: rules.class_of(&subtype),
                     subtype,
                     shape: Shape::Polygons(polys),
@@ -350,6 +533,8 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
         regulatory_elements: regulatory,
         nodes: nodes.len(),
         ways: ways.len(),
+        repairs,
+        projector_file: None,
     })
 }
 
@@ -398,4 +583,27 @@ fn stitch(
         rings.push(ring);
     }
     Ok(rings)
+}
+
+/// Even-odd point-in-ring test in degrees (rings of one map element span metres, where the
+/// plate carrée is as good as any projection for containment).
+fn contains(ring: &[LatLon], p: LatLon) -> bool {
+    let mut inside = false;
+    for (a, b) in ring.iter().zip(ring.iter().cycle().skip(1)) {
+        if (a.lat_deg > p.lat_deg) != (b.lat_deg > p.lat_deg) {
+            let t = (p.lat_deg - a.lat_deg) / (b.lat_deg - a.lat_deg);
+            if p.lon_deg < a.lon_deg + t * (b.lon_deg - a.lon_deg) {
+                inside = !inside;
+            }
+        }
+    }
+    inside
+}
+
+/// True when some node carries an `mgrs_code` tag next to `local_x` (Autoware maps without a
+/// projector file).
+pub fn has_mgrs_codes(bytes: &[u8]) -> bool {
+    let needle = b"k=\"mgrs_code\"";
+    let alt = b"k='mgrs_code'";
+    bytes.windows(needle.len()).any(|w| w == needle) || bytes.windows(alt.len()).any(|w| w == alt)
 }

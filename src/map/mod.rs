@@ -8,9 +8,12 @@
 //! Sign convention: the signed distance is positive inside the road area, negative outside, in
 //! metres, to the nearest road edge (boundary of the union of drivable polygons).
 
+pub mod autoware;
+pub mod check;
 pub mod geojson;
 pub mod lanelet2;
 pub mod raster;
+pub mod repair;
 pub mod road;
 
 use std::collections::BTreeMap;
@@ -19,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geo::{GeoError, LatLonBox, Projector};
 
+pub use repair::{Repair, RepairKind, RepairSummary};
 pub use road::{Query, RoadMap};
 
 /// Errors of the map stage.
@@ -51,8 +55,16 @@ pub enum MapError {
     Feature { index: usize, problem: String },
     #[error("{id}: invalid geometry: {problem}")]
     InvalidGeometry { id: String, problem: String },
-    #[error("the map has no drivable road ({features} features, {road} of class road)")]
-    NoRoad { features: usize, road: usize },
+    #[error("the map has no drivable road ({features} features, {road} of class road, {skipped} skipped as unrepairable)")]
+    NoRoad {
+        features: usize,
+        road: usize,
+        skipped: usize,
+    },
+    #[error("strict: {count} repair(s) needed, refused: {list}")]
+    Strict { count: usize, list: String },
+    #[error(transparent)]
+    ProjectorInfo(#[from] autoware::ProjectorInfoError),
     #[error("{id}")]
     Projection {
         id: String,
@@ -97,6 +109,10 @@ pub struct MapConfig {
     /// Subtypes labelled do-not-care, as the paper treats reserved bus lanes. Default
     /// `["bus_lane"]`. Every other subtype (walkway, stairs, bicycle_lane, …) is not road.
     pub dont_care_subtypes: Vec<String>,
+    /// Refuse a map that needs any repair (bow ties, duplicate points, spikes, dangling
+    /// references) and name every element, instead of repairing or skipping them.
+    /// Default `false`.
+    pub strict: bool,
 }
 
 impl Default for MapConfig {
@@ -113,6 +129,7 @@ impl Default for MapConfig {
             .map(String::from)
             .to_vec(),
             dont_care_subtypes: vec!["bus_lane".into()],
+            strict: false,
         }
     }
 }
@@ -216,6 +233,11 @@ pub struct SourceMap {
     pub regulatory_elements: usize,
     pub nodes: usize,
     pub ways: usize,
+    /// Elements skipped (or repaired) while reading: dangling references, unclosed rings.
+    pub repairs: Vec<Repair>,
+    /// Autoware projector file whose frame gave the nodes' positions (`local_x`/`local_y`),
+    /// and how many nodes it placed.
+    pub projector_file: Option<(std::path::PathBuf, usize)>,
 }
 
 /// A feature's geometry in the metric CRS: (east_m, north_m).
@@ -309,4 +331,89 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
         Some(b'{') => geojson::parse(bytes, rules),
         _ => lanelet2::parse(bytes, rules),
     }
+}
+
+/// Read a map file's bytes: as [`parse`], and for Lanelet2 with Autoware's projector
+/// conventions: `projector` (`--projector FILE`), else a `map_projector_info.yaml` (or
+/// `<prefix>_map_projector_info.yaml`) beside `path`; its frame places the nodes that carry
+/// `local_x`/`local_y`.
+pub fn parse_file(
+    bytes: &[u8],
+    path: &std::path::Path,
+    rules: &ClassRules,
+    projector: Option<&std::path::Path>,
+) -> Result<SourceMap, MapError> {
+    let first = bytes
+        .iter()
+        .copied()
+        .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
+    if first == Some(b'{') {
+        return geojson::parse(bytes, rules);
+    }
+    let (raw, file) = read_lanelet2_file(bytes, path, projector)?;
+    let mut src = lanelet2::build(&raw, rules)?;
+    if raw.local_nodes > 0 {
+        src.projector_file = Some((
+            file.unwrap_or_else(|| "mgrs_code tags".into()),
+            raw.local_nodes,
+        ));
+    }
+    Ok(src)
+}
+
+/// The elements of a Lanelet2 file with Autoware's projector conventions (see
+/// [`parse_file`]), and the projector file used.
+pub fn read_lanelet2_file(
+    bytes: &[u8],
+    path: &std::path::Path,
+    projector: Option<&std::path::Path>,
+) -> Result<(lanelet2::RawOsm, Option<std::path::PathBuf>), MapError> {
+    let file = projector
+        .map(std::path::Path::to_path_buf)
+        .or_else(|| autoware::find_beside(path));
+    let info = match &file {
+        Some(f) => autoware::read(f)?,
+        None => None,
+    };
+    // Without a projector file, nodes tagged with `mgrs_code` still name their square.
+    let frame = match info {
+        Some(i) => Some(autoware::LocalFrame::new(i)),
+        None if lanelet2::has_mgrs_codes(bytes) => {
+            Some(autoware::LocalFrame::new(autoware::ProjectorInfo::Mgrs {
+                grid: None,
+            }))
+        }
+        None => None,
+    };
+    let raw = lanelet2::read_raw(bytes, frame.as_ref())?;
+    Ok((raw, file))
+}
+
+/// `map check` of a Lanelet2 file in the metric CRS `crs`: findings, sorted by severity.
+pub fn check_file(
+    bytes: &[u8],
+    path: &std::path::Path,
+    rules: &ClassRules,
+    projector: Option<&std::path::Path>,
+    crs: &str,
+    limits: &check::CheckLimits,
+) -> Result<Vec<check::Finding>, MapError> {
+    let (raw, _) = read_lanelet2_file(bytes, path, projector)?;
+    let src = lanelet2::build(&raw, rules)?;
+    let proj = Projector::new(crs, src.extent()).map_err(|source| MapError::Projection {
+        id: "map".into(),
+        source,
+    })?;
+    let features = src.project(&proj)?;
+    Ok(check::check(&raw, &src, &features, &proj, limits))
+}
+
+/// Every repair and skip of a map: the reader's, then the geometry's (of `features`, as
+/// [`RoadMap::build`] makes them).
+pub fn repairs_of(source: &SourceMap, features: &[MetricFeature]) -> Vec<Repair> {
+    let mut all = source.repairs.clone();
+    for f in features {
+        all.extend(road::repair_feature(f).1);
+    }
+    all
 }

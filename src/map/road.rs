@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use rstar::primitives::{GeomWithData, Line};
 use rstar::RTree;
 
-use super::{Class, MapError, MetricFeature, MetricShape};
+use super::{Class, MapError, MetricFeature, MetricShape, Repair, RepairKind};
 
 /// Answer for one point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -319,83 +319,191 @@ pub struct RoadMap {
     dont_care: EdgeSet,
     /// (min_e, min_n, max_e, max_n) of every feature, metres.
     extent_m: [f64; 4],
+    /// Geometric repairs and skips of the build, in feature order.
+    repairs: Vec<Repair>,
 }
 
-fn ring_of(id: &str, what: &str, pts: &[[f64; 2]]) -> Result<LineString<f64>, MapError> {
-    let mut pts = dedup(pts.to_vec());
-    if pts.len() > 1 && pts[0] == pts[pts.len() - 1] {
-        pts.pop();
+/// Outlines with less area than this, m², have nothing drivable left (a lanelet whose bounds
+/// coincide, an area folded flat): skipped.
+pub const MIN_AREA_M2: f64 = 1e-6;
+
+/// Ring points without consecutive duplicates (closing point dropped) and without spikes
+/// (vertices where the outline runs straight back); counts of both.
+fn clean_ring(pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, usize, usize) {
+    let mut v = dedup(pts.to_vec());
+    if v.len() > 1 && v[0] == v[v.len() - 1] {
+        v.pop();
     }
-    if pts.len() < 3 {
-        return Err(MapError::InvalidGeometry {
-            id: id.to_string(),
-            problem: format!(
-                "{what} has {} distinct point(s), need at least 3",
-                pts.len()
-            ),
-        });
+    let dups = pts.len() - v.len() - usize::from(pts.len() > 1 && pts[0] == pts[pts.len() - 1]);
+    let mut spikes = 0;
+    // Drop a vertex whose two edges are antiparallel (cross ≈ 0, dot < 0) until none is left;
+    // dropping one can expose another (a spike drawn with several vertices).
+    let mut k = 0;
+    while v.len() >= 3 && k < v.len() {
+        let n = v.len();
+        let (a, b, c) = (v[(k + n - 1) % n], v[k], v[(k + 1) % n]);
+        let (u, w) = (sub(b, a), sub(c, b));
+        let scale = (u[0].hypot(u[1]) * w[0].hypot(w[1])).max(f64::MIN_POSITIVE);
+        let back = a == c || (cross(u, w).abs() <= 1e-9 * scale && u[0] * w[0] + u[1] * w[1] < 0.0);
+        if back {
+            v.remove(k);
+            spikes += 1;
+            if v.len() >= 2 && v[(k + v.len() - 1) % v.len()] == v[k % v.len()] {
+                v.remove(k % v.len());
+            }
+            k = k.saturating_sub(1);
+        } else {
+            k += 1;
+        }
     }
+    (v, dups, spikes)
+}
+
+fn closed(pts: &[[f64; 2]]) -> LineString<f64> {
     let mut ls: LineString<f64> = pts.iter().map(|p| Coord { x: p[0], y: p[1] }).collect();
     ls.close();
-    Ok(ls)
+    ls
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
-/// Polygons of one feature, checked (no self-intersection, rings closed).
-fn polygons_of(f: &MetricFeature) -> Result<Vec<Polygon<f64>>, MapError> {
-    let polys = match &f.shape {
+type Ring = Vec<[f64; 2]>;
+
+/// True when the right bound runs against the left one (its ends are nearer the left bound's
+/// opposite ends); bounds with fewer than 2 points are not reversed.
+pub fn bounds_reversed(left: &[[f64; 2]], right: &[[f64; 2]]) -> bool {
+    let (Some(&l0), Some(&ln), Some(&r0), Some(&rn)) =
+        (left.first(), left.last(), right.first(), right.last())
+    else {
+        return false;
+    };
+    left.len() >= 2 && right.len() >= 2 && dist(l0, rn) + dist(ln, r0) < dist(l0, r0) + dist(ln, rn)
+}
+
+/// Polygons of one feature, each valid, and what it took: duplicate points and spikes removed,
+/// bounds aligned, invalid outlines made valid (as GEOS `make_valid`: the linework noded at its
+/// self-intersections and filled even-odd, so a bow tie becomes its two lobes). An element with
+/// nothing of positive area left gives no polygon and a skip.
+pub fn repair_feature(f: &MetricFeature) -> (Vec<Polygon<f64>>, Vec<Repair>) {
+    use ::geo::MakeValid;
+    let mut repairs = Vec::new();
+    let id = &f.id;
+    let mut note = |kind: RepairKind, detail: String| {
+        repairs.push(Repair {
+            element: id.clone(),
+            kind,
+            detail,
+        })
+    };
+    let mut dups = 0;
+    let mut spikes = 0;
+    // Rings: (exterior, holes) per polygon, cleaned.
+    let mut rings: Vec<(Ring, Vec<Ring>)> = Vec::new();
+    match &f.shape {
         MetricShape::Lanelet { left, right } => {
-            if left.len() < 2 || right.len() < 2 {
-                return Err(MapError::InvalidGeometry {
-                    id: f.id.clone(),
-                    problem: format!(
-                        "bounds have {} and {} point(s), need at least 2 each",
-                        left.len(),
-                        right.len()
-                    ),
-                });
-            }
-            let (l, mut r) = (left.clone(), right.clone());
-            let (l0, ln, r0, rn) = (l[0], l[l.len() - 1], r[0], r[r.len() - 1]);
-            // Bounds drawn against each other (one reversed): align them first.
-            if dist(l0, rn) + dist(ln, r0) < dist(l0, r0) + dist(ln, rn) {
+            let (mut l, mut r) = (dedup(left.clone()), dedup(right.clone()));
+            dups += left.len() - l.len() + right.len() - r.len();
+            // Bounds drawn against each other (a way shared by lanelets of opposite
+            // directions): align them, as Lanelet2's loader does; not a fault of the data.
+            if bounds_reversed(&l, &r) {
                 r.reverse();
             }
-            let ring: Vec<[f64; 2]> = l.iter().chain(r.iter().rev()).copied().collect();
-            vec![Polygon::new(
-                ring_of(&f.id, "lanelet outline", &ring)?,
-                vec![],
-            )]
+            l.extend(r.iter().rev());
+            // Bounds that share an end node meet in a duplicate: not a fault of the data.
+            let (ring, _, s) = clean_ring(&dedup(l));
+            spikes += s;
+            rings.push((ring, vec![]));
         }
         MetricShape::Polygons(ps) => {
-            let mut out = Vec::with_capacity(ps.len());
-            for rings in ps {
-                let Some((ext, holes)) = rings.split_first() else {
+            for prs in ps {
+                let Some((ext, holes)) = prs.split_first() else {
                     continue;
                 };
-                let ext = ring_of(&f.id, "exterior ring", ext)?;
-                let holes = holes
-                    .iter()
-                    .enumerate()
-                    .map(|(k, h)| ring_of(&f.id, &format!("hole {k}"), h))
-                    .collect::<Result<Vec<_>, _>>()?;
-                out.push(Polygon::new(ext, holes));
+                let (e, d, s) = clean_ring(ext);
+                (dups, spikes) = (dups + d, spikes + s);
+                let mut hs = Vec::new();
+                for h in holes {
+                    let (h, d, s) = clean_ring(h);
+                    (dups, spikes) = (dups + d, spikes + s);
+                    // A hole with fewer than 3 points cuts nothing.
+                    if h.len() >= 3 {
+                        hs.push(h);
+                    }
+                }
+                rings.push((e, hs));
             }
-            out
-        }
-    };
-    for p in &polys {
-        if let Err(e) = p.check_validation() {
-            return Err(MapError::InvalidGeometry {
-                id: f.id.clone(),
-                problem: e.to_string(),
-            });
         }
     }
-    Ok(polys)
+    if dups > 0 {
+        note(
+            RepairKind::DuplicatePoints,
+            format!("{dups} consecutive duplicate point(s) removed"),
+        );
+    }
+    if spikes > 0 {
+        note(
+            RepairKind::Spike,
+            format!("{spikes} spike vertex(es) removed"),
+        );
+    }
+    let mut out = Vec::new();
+    let mut too_few = 0;
+    let mut failed = false;
+    for (ext, holes) in rings {
+        if ext.len() < 3 {
+            too_few += 1;
+            continue;
+        }
+        let poly = Polygon::new(closed(&ext), holes.iter().map(|h| closed(h)).collect());
+        match poly.check_validation() {
+            Ok(()) => out.push(poly),
+            Err(e) => {
+                let msg = e.to_string();
+                let kind = if msg.contains("self-intersection") {
+                    RepairKind::SelfIntersection
+                } else {
+                    RepairKind::InvalidRings
+                };
+                match poly.make_valid() {
+                    Ok(mp) => {
+                        let parts = mp.0.len();
+                        let area_m2 = mp.unsigned_area();
+                        note(
+                            kind,
+                            format!("{msg}: made valid into {parts} polygon(s), {area_m2:.2} m²"),
+                        );
+                        out.extend(mp.0);
+                    }
+                    Err(err) => {
+                        note(
+                            RepairKind::Unrepairable,
+                            format!("{msg}; repair failed: {err}"),
+                        );
+                        out.clear();
+                        failed = true;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    out.retain(|p| p.unsigned_area() >= MIN_AREA_M2);
+    if out.is_empty() && !failed {
+        if too_few > 0 {
+            note(
+                RepairKind::TooFewPoints,
+                "outline has fewer than 3 distinct points".into(),
+            );
+        } else {
+            note(
+                RepairKind::ZeroArea,
+                format!("outline encloses less than {MIN_AREA_M2} m²"),
+            );
+        }
+    }
+    (out, repairs)
 }
 
 /// Holes narrower than this (mean width 2·area/perimeter) are slivers left where two lanelets'
@@ -446,8 +554,10 @@ impl RoadMap {
             f64::NEG_INFINITY,
             f64::NEG_INFINITY,
         ];
+        let mut repairs = Vec::new();
         for f in features {
-            let polys = polygons_of(f)?;
+            let (polys, r) = repair_feature(f);
+            repairs.extend(r);
             for p in &polys {
                 for c in p.exterior().coords() {
                     extent_m[0] = extent_m[0].min(c.x);
@@ -462,10 +572,12 @@ impl RoadMap {
                 Class::NotRoad => {}
             }
         }
+        let skipped = repairs.iter().filter(|r| r.kind.is_skip()).count();
         if road.is_empty() {
             return Err(MapError::NoRoad {
                 features: features.len(),
                 road: 0,
+                skipped,
             });
         }
         let road_area = union(&road);
@@ -475,6 +587,7 @@ impl RoadMap {
             return Err(MapError::NoRoad {
                 features: features.len(),
                 road: road.len(),
+                skipped,
             });
         }
         Ok(RoadMap {
@@ -483,6 +596,7 @@ impl RoadMap {
             road_area,
             dont_care_area,
             extent_m,
+            repairs,
         })
     }
 
@@ -597,6 +711,12 @@ impl RoadMap {
     /// (min_e, min_n, max_e, max_n) of all features, metres.
     pub fn extent_m(&self) -> [f64; 4] {
         self.extent_m
+    }
+
+    /// What the build repaired or skipped (the reader's skips are in
+    /// [`super::SourceMap::repairs`]).
+    pub fn repairs(&self) -> &[Repair] {
+        &self.repairs
     }
 }
 
