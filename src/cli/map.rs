@@ -20,6 +20,17 @@ pub enum MapCommand {
     Render(RenderArgs),
     /// Class and distance to the nearest road edge for points given as lat,lon in a CSV.
     Query(QueryArgs),
+    /// Validate a Lanelet2 map: invalid or self-intersecting polygons, bounds in inconsistent
+    /// directions, missing or unknown subtypes, dangling references, duplicate ids, nodes far
+    /// outside the map, elevation jumps. Each finding: severity, element, lat/lon, what was
+    /// expected. Exit 0 when clean (notes only), 3 with errors or warnings.
+    Check(CheckArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    #[command(flatten)]
+    pub map: MapArgs,
 }
 
 /// Map file and CRS, shared by the map commands and `grid`.
@@ -31,6 +42,13 @@ pub struct MapArgs {
     /// [map] crs, "utm"); see [map] crs for what builds without `--features proj` cover.
     #[arg(long)]
     pub crs: Option<String>,
+    /// Autoware map_projector_info.yaml whose frame the nodes' local_x/local_y are in
+    /// (default: map_projector_info.yaml or <prefix>_map_projector_info.yaml beside the map).
+    #[arg(long, value_name = "FILE")]
+    pub projector: Option<PathBuf>,
+    /// Refuse a map that needs any repair, naming every element (default: [map] strict).
+    #[arg(long)]
+    pub strict: bool,
 }
 
 #[derive(Debug, Args)]
@@ -68,25 +86,56 @@ pub struct LoadedMap {
     pub source: SourceMap,
     pub projector: Projector,
     pub road: RoadMap,
+    /// Every repair and skip, reader's then geometry's.
+    pub repairs: Vec<map::Repair>,
 }
 
 /// Read `args.map`, resolve the CRS and build the road geometry.
 pub fn load(args: &MapArgs, ctx: &Ctx) -> anyhow::Result<LoadedMap> {
     let shown = args.map.display();
     let bytes = std::fs::read(&args.map).with_context(|| format!("cannot read map {shown}"))?;
-    let source =
-        map::parse(&bytes, &ctx.config.map.classes()).with_context(|| format!("map {shown}"))?;
+    let source = map::parse_file(
+        &bytes,
+        &args.map,
+        &ctx.config.map.classes(),
+        args.projector.as_deref(),
+    )
+    .with_context(|| format!("map {shown}"))?;
+    if let Some((file, n)) = &source.projector_file {
+        log::info!(
+            "map {shown}: {n} nodes placed by local_x/local_y in the frame of {}",
+            file.display()
+        );
+    }
     let crs = args.crs.as_deref().unwrap_or(&ctx.config.map.crs);
     let projector = Projector::new(crs, source.extent()).with_context(|| format!("map {shown}"))?;
     log::info!("map {shown}: CRS {}", projector.crs());
     let features = source
         .project(&projector)
         .with_context(|| format!("map {shown}"))?;
-    let road = RoadMap::build(&features).with_context(|| format!("map {shown}"))?;
+    let road = RoadMap::build(&features).with_context(|| {
+        // Elements the reader skipped explain a map without road.
+        let skipped: Vec<String> = source.repairs.iter().map(|r| r.to_string()).collect();
+        if skipped.is_empty() {
+            format!("map {shown}")
+        } else {
+            format!(
+                "map {shown} (skipped while reading: {})",
+                skipped.join("; ")
+            )
+        }
+    })?;
+    let mut repairs = source.repairs.clone();
+    repairs.extend_from_slice(road.repairs());
+    map::repair::log_all(&shown.to_string(), &repairs);
+    if args.strict || ctx.config.map.strict {
+        map::repair::refuse_if_any(&repairs).with_context(|| format!("map {shown}"))?;
+    }
     Ok(LoadedMap {
         source,
         projector,
         road,
+        repairs,
     })
 }
 
@@ -95,7 +144,65 @@ pub fn run(cmd: MapCommand, ctx: &Ctx) -> anyhow::Result<Outcome> {
         MapCommand::Info(a) => info(a, ctx),
         MapCommand::Render(a) => render(a, ctx),
         MapCommand::Query(a) => query(a, ctx),
+        MapCommand::Check(a) => check(a, ctx),
     }
+}
+
+fn check(args: CheckArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
+    let a = &args.map;
+    let shown = a.map.display();
+    let bytes = std::fs::read(&a.map).with_context(|| format!("cannot read map {shown}"))?;
+    if bytes.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'{') {
+        return Err(UsageError(format!("{shown}: map check reads Lanelet2 (.osm) maps")).into());
+    }
+    let crs = a.crs.as_deref().unwrap_or(&ctx.config.map.crs);
+    let findings = map::check_file(
+        &bytes,
+        &a.map,
+        &ctx.config.map.classes(),
+        a.projector.as_deref(),
+        crs,
+        &map::check::CheckLimits::default(),
+    )
+    .with_context(|| format!("map {shown}"))?;
+    let count = |s| findings.iter().filter(|f| f.severity == s).count();
+    let errors = count(map::check::Severity::Error);
+    let warnings = count(map::check::Severity::Warning);
+    let infos = count(map::check::Severity::Info);
+    let mut out = std::io::stdout().lock();
+    if ctx.json {
+        let v = serde_json::json!({
+            "map": shown.to_string(),
+            "errors": errors,
+            "warnings": warnings,
+            "infos": infos,
+            "findings": findings,
+        });
+        serde_json::to_writer(&mut out, &v)?;
+        writeln!(out)?;
+    } else {
+        for f in &findings {
+            let sev = match f.severity {
+                map::check::Severity::Error => "error",
+                map::check::Severity::Warning => "warning",
+                map::check::Severity::Info => "info",
+            };
+            writeln!(
+                out,
+                "{sev:<8}{:<16}{:<30}{:.7},{:.7}  {}; expected {}",
+                f.element, f.check, f.lat_deg, f.lon_deg, f.found, f.expected
+            )?;
+        }
+        writeln!(
+            out,
+            "{shown}: {errors} error(s), {warnings} warning(s), {infos} note(s)"
+        )?;
+    }
+    Ok(if errors + warnings == 0 {
+        Outcome::Ok
+    } else {
+        Outcome::DataLoss
+    })
 }
 
 #[derive(Serialize)]
@@ -114,6 +221,12 @@ struct Info {
     bbox_latlon_deg: [f64; 4],
     /// [e_min, n_min, e_max, n_max], metres in `crs`.
     bbox_crs_m: [f64; 4],
+    /// Autoware projector file that placed the nodes, when one did.
+    projector_file: Option<String>,
+    /// kind → element ids repaired / skipped.
+    repairs: map::RepairSummary,
+    /// Every repair and skip with what was found.
+    repair_details: Vec<map::Repair>,
 }
 
 fn info(args: InfoArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
@@ -135,6 +248,13 @@ fn info(args: InfoArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         edge_length_m: m.road.edge_length_m(),
         bbox_latlon_deg: [b.lat_min_deg, b.lon_min_deg, b.lat_max_deg, b.lon_max_deg],
         bbox_crs_m: m.road.extent_m(),
+        projector_file: m
+            .source
+            .projector_file
+            .as_ref()
+            .map(|(f, _)| f.display().to_string()),
+        repairs: map::RepairSummary::of(&m.repairs),
+        repair_details: m.repairs.clone(),
     };
     let mut out = std::io::stdout().lock();
     if ctx.json {
@@ -156,6 +276,28 @@ fn info(args: InfoArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         writeln!(out, "bbox lat/lon         {a:.7} {b:.7} .. {c:.7} {d:.7}")?;
         let [a, b, c, d] = info.bbox_crs_m;
         writeln!(out, "bbox in crs (m)      {a:.2} {b:.2} .. {c:.2} {d:.2}")?;
+        if let Some(f) = &info.projector_file {
+            writeln!(out, "projector            {f} (local_x/local_y)")?;
+        }
+        for (side, kinds) in [
+            ("repaired", &info.repairs.repaired),
+            ("skipped", &info.repairs.skipped),
+        ] {
+            for (kind, ids) in kinds {
+                let shown: Vec<&str> = ids.iter().take(5).map(String::as_str).collect();
+                let more = if ids.len() > 5 {
+                    format!(", … {} more", ids.len() - 5)
+                } else {
+                    String::new()
+                };
+                writeln!(
+                    out,
+                    "{side:<9}{kind:<19}{:>5}  {}{more}",
+                    ids.len(),
+                    shown.join(", ")
+                )?;
+            }
+        }
     }
     Ok(Outcome::Ok)
 }

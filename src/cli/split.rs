@@ -79,6 +79,7 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             config,
             layout: old.image.clone(),
             maps: old.maps.clone(),
+            map_repairs: old.map_repairs.clone(),
             durability: crate::dataset::Durability::Fsync,
         },
     )?;

@@ -55,6 +55,9 @@ pub struct Manifest {
     pub image: ImageLayout,
     pub recordings: Vec<InputRecord>,
     pub maps: BTreeMap<String, String>,
+    /// Map file → what was repaired and skipped in it (kind → element ids).
+    #[serde(default)]
+    pub map_repairs: BTreeMap<String, crate::map::RepairSummary>,
     pub scans: usize,
     pub skips: BTreeMap<String, u64>,
     pub lost: u64,
@@ -78,6 +81,8 @@ pub struct FinalizeInputs<'a> {
     pub layout: ImageLayout,
     /// Map file → hash.
     pub maps: BTreeMap<String, String>,
+    /// Map file → repairs and skips.
+    pub map_repairs: BTreeMap<String, crate::map::RepairSummary>,
     /// How the files written are made durable.
     pub durability: super::Durability,
 }
@@ -238,6 +243,7 @@ pub fn finalize(
         image: inputs.layout,
         recordings,
         maps: inputs.maps,
+        map_repairs: inputs.map_repairs,
         scans: scans.len(),
         skips,
         lost,

@@ -136,6 +136,8 @@ pub struct MapFile {
     /// xxh3-128 of the file's bytes, hex.
     pub hash: String,
     pub source: SourceMap,
+    /// Every repair and skip (reader's, then geometry's in `[map] crs`), for the manifest.
+    pub repairs: Vec<map::Repair>,
 }
 
 /// The maps of `dir` (.osm, .geojson, .json; sorted by path), or only `only`.
@@ -171,14 +173,39 @@ pub fn load_maps(
             path: p.clone(),
             source,
         })?;
-        let source = map::parse(&bytes, &rules).map_err(|source| DriveError::Map {
+        let in_map = |source| DriveError::Map {
             path: p.clone(),
             source: Box::new(source),
+        };
+        let source = map::parse_file(&bytes, &p, &rules, None).map_err(in_map)?;
+        // The geometry's repairs in the CRS the drives use; refused here when strict, before
+        // any labelling starts.
+        let projector = Projector::new(&cfg.map.crs, source.extent()).map_err(|source| {
+            DriveError::Projection {
+                path: p.clone(),
+                source: Box::new(source),
+            }
         })?;
+        let features = source.project(&projector).map_err(in_map)?;
+        let repairs = map::repairs_of(&source, &features);
+        map::repair::log_all(&p.display().to_string(), &repairs);
+        if !repairs.is_empty() {
+            let s = map::RepairSummary::of(&repairs);
+            log::warn!(
+                "map {}: {} element(s) repaired, {} skipped (-v lists them)",
+                p.display(),
+                s.repaired.values().map(Vec::len).sum::<usize>(),
+                s.skipped.values().map(Vec::len).sum::<usize>()
+            );
+        }
+        if cfg.map.strict {
+            map::repair::refuse_if_any(&repairs).map_err(in_map)?;
+        }
         maps.push(MapFile {
             hash: format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)),
             path: p,
             source,
+            repairs,
         });
     }
     Ok(maps)

@@ -334,6 +334,14 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                 .iter()
                 .map(|m| (m.path.display().to_string(), m.hash.clone()))
                 .collect(),
+            map_repairs: plan
+                .maps
+                .iter()
+                .map(|m| {
+                    let s = crate::map::RepairSummary::of(&m.repairs);
+                    (m.path.display().to_string(), s)
+                })
+                .collect(),
             durability,
         },
     )?;
