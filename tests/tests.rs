@@ -30,6 +30,8 @@ mod map {
     mod cli;
     mod formats;
     mod geometry;
+    mod real;
+    mod repair;
 }
 
 mod recording {

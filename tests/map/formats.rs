@@ -197,34 +197,52 @@ fn err_of(text: &str) -> String {
 #[test]
 fn bad_input_names_the_element() {
     let nodes = [(1, 0.0, 0.0), (2, 10.0, 0.0), (3, 0.0, 3.0), (4, 10.0, 3.0)];
+    // Elements that cannot be built are skipped and named, the map is not refused whole.
+    let skipped = |text: &str| -> String {
+        let src = load(text).unwrap();
+        let p = Projector::new("local", src.extent()).unwrap();
+        let all = map::repairs_of(&src, &src.project(&p).unwrap());
+        all.iter().map(|r| format!("{r}\n")).collect()
+    };
+    let good = way(20, &[3, 4]) + &way(21, &[1, 2]) + &lanelet(1, 20, 21, "road");
     // Way referencing a missing node.
-    let e = err_of(&osm(
+    let e = skipped(&osm(
         &nodes,
-        &(way(10, &[1, 2]) + &way(11, &[3, 77]) + &lanelet(5, 11, 10, "road")),
+        &(good.clone() + &way(11, &[3, 77]) + &lanelet(5, 11, 21, "road")),
     ));
-    assert!(e.contains("way 11") && e.contains("node 77"), "{e}");
+    assert!(
+        e.contains("lanelet 5") && e.contains("way 11") && e.contains("node 77"),
+        "{e}"
+    );
     // Lanelet with one bound.
-    let one = "  <relation id=\"6\">\n    <member type=\"way\" ref=\"10\" role=\"left\"/>\n    <tag k=\"type\" v=\"lanelet\"/>\n  </relation>\n";
-    let e = err_of(&osm(&nodes, &(way(10, &[1, 2]) + one)));
+    let one = "  <relation id=\"6\">\n    <member type=\"way\" ref=\"21\" role=\"left\"/>\n    <tag k=\"type\" v=\"lanelet\"/>\n  </relation>\n";
+    let e = skipped(&osm(&nodes, &(good.clone() + one)));
     assert!(e.contains("lanelet 6") && e.contains("right"), "{e}");
     // Member way that is not in the map.
-    let e = err_of(&osm(
-        &nodes,
-        &(way(10, &[1, 2]) + &lanelet(8, 10, 55, "road")),
-    ));
+    let e = skipped(&osm(&nodes, &(good.clone() + &lanelet(8, 21, 55, "road"))));
     assert!(e.contains("relation 8") && e.contains("way 55"), "{e}");
-    // Self-intersecting bounds (left and right cross).
-    let e = err_of(&osm(
+    // Self-intersecting bounds (left and right cross): repaired.
+    let e = skipped(&osm(
         &nodes,
         &(way(10, &[1, 4]) + &way(11, &[3, 2]) + &lanelet(9, 11, 10, "road")),
     ));
-    assert!(e.contains("lanelet 9"), "{e}");
+    assert!(
+        e.contains("lanelet 9") && e.contains("self_intersection"),
+        "{e}"
+    );
     // A bound with a single node.
-    let e = err_of(&osm(
+    let e = skipped(&osm(
         &nodes,
-        &(way(10, &[1]) + &way(11, &[3, 4]) + &lanelet(12, 11, 10, "road")),
+        &(good.clone() + &way(10, &[1]) + &lanelet(12, 20, 10, "road")),
     ));
     assert!(e.contains("lanelet 12") && e.contains("1 node"), "{e}");
+    // Only skipped elements: no road.
+    let only = osm(
+        &nodes,
+        &(way(10, &[1]) + &way(11, &[3, 4]) + &lanelet(12, 11, 10, "road")),
+    );
+    let src = load(&only).unwrap();
+    assert!(src.features.is_empty() && src.repairs[0].element == "lanelet 12");
     // Empty map.
     let e = err_of(&osm(&[], ""));
     assert!(
@@ -248,8 +266,8 @@ fn bad_input_names_the_element() {
     assert!(e.contains("XML"), "{e}");
     let e = err_of("no xml at all");
     assert!(e.contains("osm"), "{e}");
-    // Unclosed multipolygon ring.
-    let e = err_of(&osm(&nodes, &(way(10, &[1, 2, 4]) + "  <relation id=\"30\">\n    <member type=\"way\" ref=\"10\" role=\"outer\"/>\n    <tag k=\"type\" v=\"multipolygon\"/>\n    <tag k=\"subtype\" v=\"road\"/>\n  </relation>\n")));
+    // Unclosed multipolygon ring: skipped, named.
+    let e = skipped(&osm(&nodes, &(good + &way(10, &[1, 2, 4]) + "  <relation id=\"30\">\n    <member type=\"way\" ref=\"10\" role=\"outer\"/>\n    <tag k=\"type\" v=\"multipolygon\"/>\n    <tag k=\"subtype\" v=\"road\"/>\n  </relation>\n")));
     assert!(e.contains("area 30") && e.contains("not closed"), "{e}");
 }
 

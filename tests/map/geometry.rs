@@ -405,25 +405,39 @@ fn raster_batch_matches_query() {
 }
 
 #[test]
-fn bad_geometry_names_the_element() {
-    // Bounds that cross each other: the outline self-intersects.
+fn bad_geometry_is_repaired_or_skipped_by_name() {
+    // Bounds that cross each other: the outline self-intersects and is made valid.
     let bad = lanelet(
         "lanelet 42",
         Class::Road,
         vec![[0.0, 0.0], [10.0, 3.0]],
         vec![[0.0, 3.0], [10.0, 0.0], [20.0, 5.0]],
     );
-    let err = RoadMap::build(&[bad]).unwrap_err();
-    assert!(err.to_string().contains("lanelet 42"), "{err}");
-    // Degenerate: both bounds the same line.
+    let map = RoadMap::build(std::slice::from_ref(&bad)).unwrap();
+    assert!(
+        map.repairs()
+            .iter()
+            .any(|r| r.element == "lanelet 42" && !r.kind.is_skip()),
+        "{:?}",
+        map.repairs()
+    );
+    // Degenerate: both bounds the same line; skipped, named, the rest kept.
     let flat = lanelet(
         "lanelet 7",
         Class::Road,
         line([0.0, 0.0], [5.0, 0.0], 1),
         line([0.0, 0.0], [5.0, 0.0], 1),
     );
+    let map = RoadMap::build(&[flat.clone(), bad]).unwrap();
+    assert!(
+        map.repairs()
+            .iter()
+            .any(|r| r.element == "lanelet 7" && r.kind.is_skip()),
+        "{:?}",
+        map.repairs()
+    );
     let err = RoadMap::build(&[flat]).unwrap_err();
-    assert!(err.to_string().contains("lanelet 7"), "{err}");
+    assert!(err.to_string().contains("no drivable road"), "{err}");
     // Nothing drivable.
     let walk = lanelet(
         "lanelet 9",
