@@ -48,6 +48,11 @@ pub struct CheckLimits {
     /// larger than `jump_min_m` are jumps.
     pub max_grade: f64,
     pub jump_min_m: f64,
+    /// Bounds of two lanelets within this of each other along their whole length are one
+    /// boundary drawn twice (a seam), metres.
+    pub seam_m: f64,
+    /// Up to this apart along their whole length, they are neighbours with a gap, metres.
+    pub gap_max_m: f64,
 }
 
 impl Default for CheckLimits {
@@ -56,6 +61,8 @@ impl Default for CheckLimits {
             far_m: 1000.0,
             max_grade: 0.3,
             jump_min_m: 1.0,
+            seam_m: 0.05,
+            gap_max_m: 0.5,
         }
     }
 }
@@ -291,6 +298,7 @@ pub fn check(
             }
         }
     }
+    neighbours(raw, &metric, limits, &mut add);
     // Elevation jumps along ways.
     for (w, refs) in sorted(&raw.ways) {
         for pair in refs.windows(2) {
@@ -326,6 +334,125 @@ pub fn check(
     }
     out.sort_by(|a, b| (a.severity, &a.element, a.check).cmp(&(b.severity, &b.element, b.check)));
     out
+}
+
+/// Largest distance from a vertex of `a` to the polyline `b`, metres.
+fn directed_hausdorff_m(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    a.iter()
+        .map(|p| {
+            b.windows(2)
+                .map(|s| seg_dist_m(s[0], s[1], *p))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max)
+}
+
+fn seg_dist_m(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+    let (ab, ap) = ([b[0] - a[0], b[1] - a[1]], [p[0] - a[0], p[1] - a[1]]);
+    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let t = if len2 > 0.0 {
+        ((ap[0] * ab[0] + ap[1] * ab[1]) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (ap[0] - t * ab[0]).hypot(ap[1] - t * ab[1])
+}
+
+/// A lanelet bound: (lanelet id, role, way id, metric points, bbox).
+type Bound<'a> = (i64, &'a str, i64, Vec<[f64; 2]>, [f64; 4]);
+
+/// Neighbouring lanelets: a bound that runs alongside another lanelet's bound (within
+/// `limits.gap_max_m` along its whole length) but is a different way is reported: as a
+/// duplicated shared bound when within `limits.seam_m`, else as a gap.
+fn neighbours(
+    raw: &RawOsm,
+    metric: &HashMap<i64, [f64; 2]>,
+    limits: &CheckLimits,
+    add: &mut impl FnMut(Severity, String, &'static str, String, &str),
+) {
+    let mut bounds: Vec<Bound> = Vec::new();
+    for (id, (members, tags)) in &raw.relations {
+        if tags.get("type").map(String::as_str) != Some("lanelet") {
+            continue;
+        }
+        for (_, w, role) in members {
+            if role != "left" && role != "right" {
+                continue;
+            }
+            let Some(refs) = raw.ways.get(w) else {
+                continue;
+            };
+            let pts: Vec<[f64; 2]> = refs.iter().filter_map(|n| metric.get(n).copied()).collect();
+            if pts.len() < 2 {
+                continue;
+            }
+            let mut bx = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
+            for p in &pts {
+                bx = [
+                    bx[0].min(p[0]),
+                    bx[1].min(p[1]),
+                    bx[2].max(p[0]),
+                    bx[3].max(p[1]),
+                ];
+            }
+            let role: &str = if role == "left" { "left" } else { "right" };
+            bounds.push((*id, role, *w, pts, bx));
+        }
+    }
+    let reach = limits.gap_max_m;
+    let mut seen = HashSet::new();
+    for i in 0..bounds.len() {
+        for j in i + 1..bounds.len() {
+            let (a, b) = (&bounds[i], &bounds[j]);
+            if a.0 == b.0 || a.2 == b.2 {
+                continue;
+            }
+            let (ba, bb) = (a.4, b.4);
+            if ba[0] > bb[2] + reach
+                || bb[0] > ba[2] + reach
+                || ba[1] > bb[3] + reach
+                || bb[1] > ba[3] + reach
+            {
+                continue;
+            }
+            // Alongside over the whole length, both ways (not merely touching at an end).
+            let d_m = directed_hausdorff_m(&a.3, &b.3).max(directed_hausdorff_m(&b.3, &a.3));
+            if d_m > reach || !seen.insert((a.0.min(b.0), a.0.max(b.0))) {
+                continue;
+            }
+            let (check, found, expected) = if d_m <= limits.seam_m {
+                (
+                    "shared_bound_not_shared_way",
+                    format!(
+                        "its {} bound (way {}) runs within {d_m:.3} m of lanelet {}'s {} bound (way {}), a different way",
+                        a.1, a.2, b.0, b.1, b.2
+                    ),
+                    "neighbouring lanelets sharing one way as their common bound",
+                )
+            } else {
+                (
+                    "gap_between_neighbours",
+                    format!(
+                        "its {} bound (way {}) runs up to {d_m:.2} m from lanelet {}'s {} bound (way {})",
+                        a.1, a.2, b.0, b.1, b.2
+                    ),
+                    "neighbouring lanelets without a gap (one shared bound)",
+                )
+            };
+            add(
+                Severity::Warning,
+                format!("lanelet {}", a.0),
+                check,
+                found,
+                expected,
+            );
+        }
+    }
 }
 
 fn sorted<V>(m: &HashMap<i64, V>) -> Vec<(i64, &V)> {

@@ -278,8 +278,26 @@ fn map_check_reports_each_kind() {
         "{}",
         String::from_utf8_lossy(&out.stdout)
     );
+    // Below lanelet 100: its bound drawn again 2 cm away (a seam); above lanelet 101: a 30 cm gap.
+    let neighbours = [
+        node(20, 0.0, -0.02, 0.0),
+        node(21, 20.0, -0.02, 0.0),
+        node(22, 0.0, -3.0, 0.0),
+        node(23, 20.0, -3.0, 0.0),
+        node(24, 0.0, 9.0, 0.0),
+        node(25, 20.0, 9.0, 0.0),
+        node(26, 0.0, 6.3, 0.0),
+        node(27, 20.0, 6.3, 0.0),
+        way(14, &[20, 21]),
+        way(15, &[22, 23]),
+        way(16, &[24, 25]),
+        way(17, &[26, 27]),
+        ll(103, 14, 15, Some("road")),
+        ll(104, 16, 17, Some("road")),
+    ]
+    .concat();
     let bad = format!(
-        "<osm>\n{}{}{}{}{}{}{}{}{}{}{}{}{}{}{}</osm>\n",
+        "<osm>\n{}{}{}{}{}{}{}{}{}{}{}{}{}{}{}",
         node(1, 0.0, 3.0, 0.0),
         node(2, 20.0, 3.0, 8.0), // 8 m up over 20 m: a jump
         node(3, 0.0, 0.0, 0.0),
@@ -295,7 +313,8 @@ fn map_check_reports_each_kind() {
         ll(100, 10, 11, Some("road")),
         ll(101, 12, 10, None),
         ll(102, 12, 10, Some("magic_carpet")),
-    );
+    ) + &neighbours
+        + "</osm>\n";
     std::fs::write(tmp.path().join("bad.osm"), &bad).unwrap();
     let out = labeler_in(tmp.path())
         .args(["--json", "map", "check", "bad.osm"])
@@ -304,6 +323,16 @@ fn map_check_reports_each_kind() {
     assert_eq!(out.status.code(), Some(3));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let f = v["findings"].as_array().unwrap();
+    let found = |check: &str, a: &str, b: &str| {
+        f.iter().any(|x| {
+            let s = format!("{} {}", x["element"], x["found"]);
+            x["check"] == check && s.contains(a) && s.contains(b)
+        })
+    };
+    assert!(found("shared_bound_not_shared_way", "100", "103"), "{v}");
+    assert!(found("gap_between_neighbours", "101", "104"), "{v}");
+    // Lanelets sharing a way (100 and 101) are neither.
+    assert!(!found("gap_between_neighbours", "100", "101"), "{v}");
     for (el, check) in [
         ("node 5", "duplicate_id"),
         ("node 5", "node_far_outside"),
