@@ -1,11 +1,15 @@
 //! Lanelet2 OSM reader (XML as JOSM and the Lanelet2 tools write it).
 //!
-//! Read: `node` (lat/lon; `ele`, `local_x`/`local_y` tags are kept out: lat/lon is authoritative),
+//! Read: `node` (lat/lon authoritative, unless an Autoware frame is given: then `local_x`/
+//! `local_y` with `mgrs_code` place it, see [`super::autoware`]; `ele` kept for `map check`),
 //! `way` (`nd` refs), `relation` with `type=lanelet` (members `left`/`right`, optional
 //! `centerline`; tag `subtype`, default `road`), `type=multipolygon` areas (`outer`/`inner` ways,
-//! stitched into rings), `type=regulatory_element` (counted). Elements with `action="delete"` or
-//! `visible="false"` are skipped; ids may be negative (unsaved JOSM edits). Only ways used by a
-//! lanelet or area are resolved, so a missing node is an error exactly when it matters.
+//! stitched into rings; holes of multi-part areas go to the part that holds them),
+//! `type=regulatory_element` (counted). Elements with `action="delete"` or `visible="false"` are
+//! skipped; ids may be negative (unsaved JOSM edits). Only ways used by a lanelet or area are
+//! resolved; a lanelet or area with a missing member, node or bound is skipped and reported in
+//! [`SourceMap::repairs`], never the whole map refused. Malformed XML and attributes still are
+//! errors naming the byte offset or element.
 
 use std::collections::{BTreeMap, HashMap};
 
