@@ -81,6 +81,7 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             maps: old.maps.clone(),
             recordings_dir: old.recordings_dir.clone(),
             maps_dir: old.maps_dir.clone(),
+            map_repairs: old.map_repairs.clone(),
             durability: crate::dataset::Durability::Fsync,
         },
     )?;

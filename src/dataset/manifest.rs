@@ -61,6 +61,9 @@ pub struct Manifest {
     pub recordings_dir: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub maps_dir: Option<String>,
+    /// Map file → what was repaired and skipped in it (kind → element ids).
+    #[serde(default)]
+    pub map_repairs: BTreeMap<String, crate::map::RepairSummary>,
     pub scans: usize,
     pub skips: BTreeMap<String, u64>,
     pub lost: u64,
@@ -87,6 +90,8 @@ pub struct FinalizeInputs<'a> {
     /// Absolute folders of the recordings and maps, recorded for `eval`.
     pub recordings_dir: Option<String>,
     pub maps_dir: Option<String>,
+    /// Map file → repairs and skips.
+    pub map_repairs: BTreeMap<String, crate::map::RepairSummary>,
     /// How the files written are made durable.
     pub durability: super::Durability,
 }
@@ -249,6 +254,7 @@ pub fn finalize(
         maps: inputs.maps,
         recordings_dir: inputs.recordings_dir,
         maps_dir: inputs.maps_dir,
+        map_repairs: inputs.map_repairs,
         scans: scans.len(),
         skips,
         lost,

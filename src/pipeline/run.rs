@@ -337,6 +337,14 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                 .collect(),
             recordings_dir: folder_of(plan.recordings.first().map(|f| f.path.as_path())),
             maps_dir: folder_of(plan.maps.first().map(|m| m.path.as_path())),
+            map_repairs: plan
+                .maps
+                .iter()
+                .map(|m| {
+                    let s = crate::map::RepairSummary::of(&m.repairs);
+                    (m.path.display().to_string(), s)
+                })
+                .collect(),
             durability,
         },
     )?;
