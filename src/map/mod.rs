@@ -1,7 +1,7 @@
-//! Lane-level HD maps: Lanelet2 OSM and GeoJSON readers, classes from subtypes, road geometry in
+//! Lane-level HD maps: Lanelet2 OSM, OpenDRIVE and GeoJSON readers, classes from subtypes, road geometry in
 //! one metric CRS with exact (bucket grid + R-tree) and raster (O(1)) road queries.
 //!
-//! Flow: bytes → [`lanelet2::parse`] / [`geojson::parse`] → [`SourceMap`] (WGS84) →
+//! Flow: bytes → [`lanelet2::parse`] / [`opendrive::parse`] / [`geojson::parse`] → [`SourceMap`] (WGS84) →
 //! [`SourceMap::project`] with a [`crate::geo::Projector`] → [`RoadMap::build`] →
 //! [`RoadMap::query`] / [`raster::RasterCache`].
 //!
@@ -10,6 +10,7 @@
 
 pub mod geojson;
 pub mod lanelet2;
+pub mod opendrive;
 pub mod raster;
 pub mod road;
 
@@ -45,6 +46,12 @@ pub enum MapError {
     Lanelet { lanelet: i64, problem: String },
     #[error("area {area}: {problem}")]
     Area { area: i64, problem: String },
+    #[error("OpenDRIVE {context}: {element}: {problem}")]
+    OpenDrive {
+        context: String,
+        element: String,
+        problem: String,
+    },
     #[error("GeoJSON: {0}")]
     GeoJson(String),
     #[error("GeoJSON feature {index}: {problem}")]
@@ -97,6 +104,17 @@ pub struct MapConfig {
     /// Subtypes labelled do-not-care, as the paper treats reserved bus lanes. Default
     /// `["bus_lane"]`. Every other subtype (walkway, stairs, bicycle_lane, …) is not road.
     pub dont_care_subtypes: Vec<String>,
+    /// OpenDRIVE lane types that are drivable road (case-insensitive). Default `["driving",
+    /// "entry", "exit", "onRamp", "offRamp", "connectingRamp", "bidirectional"]`.
+    pub opendrive_road_types: Vec<String>,
+    /// OpenDRIVE lane types labelled do-not-care. Default `["bus", "taxi", "HOV", "tram",
+    /// "rail"]`. Every other type (shoulder, border, sidewalk, parking, biking, curb, median,
+    /// none, …) is not road.
+    pub opendrive_dont_care_types: Vec<String>,
+    /// `+x_0`/`+y_0` of an OpenDRIVE `geoReference`: `"keep"` (PROJ's meaning), `"drop"` (x/y
+    /// relative to `lat_0`/`lon_0`, as LGSVL and CARLA write them) or `"auto"` (drop when the
+    /// reference lines lie nearer (0, 0) than the false origin). Default `"auto"`.
+    pub opendrive_false_origin: String,
 }
 
 impl Default for MapConfig {
@@ -113,6 +131,21 @@ impl Default for MapConfig {
             .map(String::from)
             .to_vec(),
             dont_care_subtypes: vec!["bus_lane".into()],
+            opendrive_road_types: [
+                "driving",
+                "entry",
+                "exit",
+                "onRamp",
+                "offRamp",
+                "connectingRamp",
+                "bidirectional",
+            ]
+            .map(String::from)
+            .to_vec(),
+            opendrive_dont_care_types: ["bus", "taxi", "HOV", "tram", "rail"]
+                .map(String::from)
+                .to_vec(),
+            opendrive_false_origin: "auto".into(),
         }
     }
 }
@@ -131,6 +164,21 @@ impl MapConfig {
                 "subtype {s:?} is in both road_subtypes and dont_care_subtypes"
             ));
         }
+        if let Some(t) = self.opendrive_road_types.iter().find(|t| {
+            self.opendrive_dont_care_types
+                .iter()
+                .any(|d| d.eq_ignore_ascii_case(t))
+        }) {
+            return Err(format!(
+                "lane type {t:?} is in both opendrive_road_types and opendrive_dont_care_types"
+            ));
+        }
+        if opendrive::FalseOrigin::parse(&self.opendrive_false_origin).is_none() {
+            return Err(format!(
+                "opendrive_false_origin = {:?}: expected \"auto\", \"keep\" or \"drop\"",
+                self.opendrive_false_origin
+            ));
+        }
         Ok(())
     }
 
@@ -139,6 +187,12 @@ impl MapConfig {
         ClassRules {
             road: self.road_subtypes.clone(),
             dont_care: self.dont_care_subtypes.clone(),
+            opendrive: opendrive::OpenDriveRules {
+                road_types: self.opendrive_road_types.clone(),
+                dont_care_types: self.opendrive_dont_care_types.clone(),
+                false_origin: opendrive::FalseOrigin::parse(&self.opendrive_false_origin)
+                    .unwrap_or(opendrive::FalseOrigin::Auto),
+            },
         }
     }
 }
@@ -148,6 +202,8 @@ impl MapConfig {
 pub struct ClassRules {
     pub road: Vec<String>,
     pub dont_care: Vec<String>,
+    /// OpenDRIVE lane types and CRS handling.
+    pub opendrive: opendrive::OpenDriveRules,
 }
 
 impl Default for ClassRules {
@@ -202,6 +258,7 @@ pub struct Feature {
 #[serde(rename_all = "snake_case")]
 pub enum MapFormat {
     Lanelet2,
+    OpenDrive,
     GeoJson,
 }
 
@@ -299,7 +356,8 @@ impl SourceMap {
     }
 }
 
-/// Read a map from bytes: Lanelet2 OSM when it starts like XML, GeoJSON when like JSON.
+/// Read a map from bytes: GeoJSON when it starts like JSON, OpenDRIVE when its first 4 KiB
+/// hold an `<OpenDRIVE` element, Lanelet2 OSM otherwise.
 pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
     let first = bytes
         .iter()
@@ -307,6 +365,12 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
         .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
     match first {
         Some(b'{') => geojson::parse(bytes, rules),
+        _ if bytes[..bytes.len().min(4096)].windows(11).any(|w| {
+            &w[..10] == b"<OpenDRIVE" && (w[10] == b'>' || w[10].is_ascii_whitespace())
+        }) =>
+        {
+            opendrive::parse(bytes, rules)
+        }
         _ => lanelet2::parse(bytes, rules),
     }
 }

@@ -138,7 +138,7 @@ pub struct MapFile {
     pub source: SourceMap,
 }
 
-/// The maps of `dir` (.osm, .geojson, .json; sorted by path), or only `only`.
+/// The maps of `dir` (.osm, .xodr, .geojson, .json; sorted by path), or only `only`.
 pub fn load_maps(
     dir: &Path,
     only: Option<&Path>,
@@ -158,7 +158,10 @@ pub fn load_maps(
                 .extension()
                 .and_then(|e| e.to_str())
                 .map(str::to_ascii_lowercase);
-            if matches!(ext.as_deref(), Some("osm") | Some("geojson") | Some("json")) {
+            if matches!(
+                ext.as_deref(),
+                Some("osm") | Some("xodr") | Some("geojson") | Some("json")
+            ) {
                 paths.push(p);
             }
         }

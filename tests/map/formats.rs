@@ -134,6 +134,7 @@ fn classes_are_configurable() {
     let rules = ClassRules {
         road: vec!["road".into(), "bus_lane".into()],
         dont_care: vec!["walkway".into()],
+        ..ClassRules::default()
     };
     let src = map::parse(town().as_bytes(), &rules).unwrap();
     let classes: Vec<(String, Class)> = src
