@@ -30,6 +30,7 @@ mod map {
     mod cli;
     mod formats;
     mod geometry;
+    mod opendrive;
 }
 
 mod recording {
