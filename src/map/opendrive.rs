@@ -19,6 +19,8 @@
 //! False origin: LGSVL and CARLA write `+x_0`/`+y_0` (the origin's UTM easting/northing) but give
 //! x/y relative to `lat_0`/`lon_0`. `[map] opendrive_false_origin = "auto"` drops `+x_0`/`+y_0`
 //! when the map's reference lines lie nearer (0, 0) than the false origin; `keep` / `drop` force.
+//! LGSVL's BorregasAve.xodr is also turned a quarter turn against its geoReference (its x runs
+//! south): `<offset hdg="-1.5707963"/>` in its header places it on its Lanelet2 twin.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::PI;

@@ -122,3 +122,59 @@ fn map_info_reads_opendrive() {
     assert!(v["road_area_m2"].as_f64().unwrap() > 5000.0, "{v}");
     assert!(v["crs"].as_str().unwrap().starts_with("EPSG:326"), "{v}");
 }
+
+/// `map query` (the CLI path, default UTM) classes the fixture's points as pyxodr does, away
+/// from the edges (the points go to lat/lon through the geoReference).
+#[test]
+fn map_query_on_opendrive_agrees_with_the_reference() {
+    let Some(xodr) = real(XODR) else {
+        return;
+    };
+    let bytes = std::fs::read(&xodr).unwrap();
+    let doc = opendrive::read_document(&bytes).unwrap();
+    let def = opendrive::resolve_false_origin(
+        &doc.geo_reference,
+        opendrive::FalseOrigin::Drop,
+        [0.0, 0.0],
+    );
+    let p = Projector::new(&def, None).unwrap();
+    let fixture = include_str!("../fixtures/borregasave_xodr_reference.csv");
+    let mut csv = String::from("lat,lon,expected\n");
+    for line in fixture.lines().skip(2) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[3].parse::<f64>().unwrap().abs() < 0.1 {
+            continue;
+        }
+        let (lat, lon) = p
+            .inverse(f[0].parse().unwrap(), f[1].parse().unwrap())
+            .unwrap();
+        csv += &format!("{lat:.10},{lon:.10},{}\n", f[2]);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let pts = dir.path().join("pts.csv");
+    std::fs::write(&pts, csv).unwrap();
+    let out = labeler()
+        .args(["map", "query"])
+        .arg(&xodr)
+        .arg("--points")
+        .arg(&pts)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let wrong: Vec<_> = rows.iter().filter(|r| r[2] != r[3]).collect();
+    assert!(
+        rows.len() > 1900 && wrong.is_empty(),
+        "{} rows, {wrong:?}",
+        rows.len()
+    );
+}
