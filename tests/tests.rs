@@ -32,6 +32,7 @@ mod map {
     mod cli;
     mod formats;
     mod geometry;
+    mod opendrive;
     mod real;
     mod repair;
 }

@@ -140,7 +140,7 @@ pub struct MapFile {
     pub repairs: Vec<map::Repair>,
 }
 
-/// The maps of `dir` (.osm, .geojson, .json; sorted by path), or only `only`.
+/// The maps of `dir` (.osm, .xodr, .geojson, .json; sorted by path), or only `only`.
 pub fn load_maps(
     dir: &Path,
     only: Option<&Path>,
@@ -160,7 +160,10 @@ pub fn load_maps(
                 .extension()
                 .and_then(|e| e.to_str())
                 .map(str::to_ascii_lowercase);
-            if matches!(ext.as_deref(), Some("osm") | Some("geojson") | Some("json")) {
+            if matches!(
+                ext.as_deref(),
+                Some("osm") | Some("xodr") | Some("geojson") | Some("json")
+            ) {
                 paths.push(p);
             }
         }
