@@ -56,6 +56,8 @@ pub enum MapError {
         element: String,
         problem: String,
     },
+    #[error("{0}")]
+    Unsupported(String),
     #[error("GeoJSON: {0}")]
     GeoJson(String),
     #[error("GeoJSON feature {index}: {problem}")]
@@ -387,14 +389,16 @@ pub fn parse(bytes: &[u8], rules: &ClassRules) -> Result<SourceMap, MapError> {
         .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
     match first {
         Some(b'{') => geojson::parse(bytes, rules),
-        _ if bytes[..bytes.len().min(4096)].windows(11).any(|w| {
-            &w[..10] == b"<OpenDRIVE" && (w[10] == b'>' || w[10].is_ascii_whitespace())
-        }) =>
-        {
-            opendrive::parse(bytes, rules)
-        }
+        _ if is_opendrive(bytes) => opendrive::parse(bytes, rules),
         _ => lanelet2::parse(bytes, rules),
     }
+}
+
+/// An `<OpenDRIVE` element in the first 4 KiB.
+fn is_opendrive(bytes: &[u8]) -> bool {
+    bytes[..bytes.len().min(4096)]
+        .windows(11)
+        .any(|w| &w[..10] == b"<OpenDRIVE" && (w[10] == b'>' || w[10].is_ascii_whitespace()))
 }
 
 /// Read a map file's bytes: as [`parse`], and for Lanelet2 with Autoware's projector
@@ -413,6 +417,9 @@ pub fn parse_file(
         .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
     if first == Some(b'{') {
         return geojson::parse(bytes, rules);
+    }
+    if is_opendrive(bytes) {
+        return opendrive::parse(bytes, rules);
     }
     let (raw, file) = read_lanelet2_file(bytes, path, projector)?;
     let mut src = lanelet2::build(&raw, rules)?;
@@ -462,6 +469,12 @@ pub fn check_file(
     crs: &str,
     limits: &check::CheckLimits,
 ) -> Result<Vec<check::Finding>, MapError> {
+    if is_opendrive(bytes) {
+        return Err(MapError::Unsupported(format!(
+            "{}: map check validates Lanelet2 maps; this is OpenDRIVE (map info reads it)",
+            path.display()
+        )));
+    }
     let (raw, _) = read_lanelet2_file(bytes, path, projector)?;
     let src = lanelet2::build(&raw, rules)?;
     let proj = Projector::new(crs, src.extent()).map_err(|source| MapError::Projection {
