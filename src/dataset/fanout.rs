@@ -84,10 +84,8 @@ pub struct ScanOutputs<'a> {
     pub road: &'a RoadMap,
     pub spec: &'a GridSpec,
     pub durability: super::Durability,
-    /// The recording's Foxglove MCAP (with `--export foxglove`) and the map projection that
-    /// turns scan positions into latitude / longitude for it.
+    /// The recording's Foxglove MCAP (with `--export foxglove`).
     pub foxglove: Option<&'a super::foxglove::FoxgloveExport>,
-    pub projector: &'a crate::geo::Projector,
 }
 
 /// Number of leading channels whose sums make the train statistics.
@@ -95,11 +93,15 @@ const STATS_CHANNELS: usize = 7;
 
 impl ScanOutputs<'_> {
     /// Write labelled rotation number `k` (its scan started at `stamp_ns`) and index it.
+    /// `fix_deg_m`: the vehicle's latitude, longitude (degrees) and height (m) at the scan
+    /// start, for the Foxglove export (the projection is not shared with the workers: PROJ
+    /// handles are single-threaded).
     pub fn write(
         &self,
         k: u64,
         stamp_ns: i64,
         motion: &ScanMotion,
+        fix_deg_m: Option<[f64; 3]>,
         out: LabelledRotation,
     ) -> Result<ScanMeta, FanoutError> {
         let dir = self.dir;
@@ -191,8 +193,7 @@ impl ScanOutputs<'_> {
             cells = Some(cells_);
         }
         if let Some(fx) = self.foxglove {
-            let lat_lon = self.projector.inverse(east_m, north_m).ok();
-            fx.scan(&labelled, self.spec, cells.as_deref(), lat_lon);
+            fx.scan(&labelled, self.spec, cells.as_deref(), fix_deg_m);
         }
         if self.exports.contains(&Export::Kitti) {
             let k = super::kitti::write_kitti_with(&dir.join("kitti"), &labelled, d).map_err(

@@ -6,8 +6,8 @@
 //!   ground, ignore per point (uncompensated, as in the dataset);
 //! - `/ground_truth_grid` `foxglove.Grid` in frame `lidar`: uint8 `class` (1 road, 0 not road,
 //!   255 do-not-care), 0.2 m cells, x forward;
-//! - `/gnss` `foxglove.LocationFix`: the scan's LiDAR position as latitude / longitude with
-//!   its σe², σn² as a diagonal ENU covariance;
+//! - `/gnss` `foxglove.LocationFix` in frame `base_link`: the vehicle's position at the scan
+//!   start as latitude / longitude / height with its σe², σn² as a diagonal ENU covariance;
 //! - `/tf` `foxglove.FrameTransform` `map` → `lidar` at the scan start;
 //! - `/map/road_edges` `foxglove.SceneUpdate`: the road area's boundary rings as line loops in
 //!   frame `map`, once.
@@ -103,13 +103,14 @@ impl FoxgloveExport {
     }
 
     /// Log one labelled scan: its cloud, ground-truth grid (`cells`, `grid::ground_truth_map`
-    /// layout), GNSS fix (`lat_lon_deg`, when the CRS inverts) and LiDAR transform.
+    /// layout), the vehicle's fix (`fix_deg_m`: latitude, longitude, height) and the LiDAR
+    /// transform.
     pub fn scan(
         &self,
         scan: &LabelledScan,
         spec: &GridSpec,
         cells: Option<&[u8]>,
-        lat_lon_deg: Option<(f64, f64)>,
+        fix_deg_m: Option<[f64; 3]>,
     ) {
         let t = stamp(scan.stamp_ns);
         let ns = scan.stamp_ns.max(0) as u64;
@@ -153,14 +154,14 @@ impl FoxgloveExport {
             );
             self.grid.log_with_time(&grid, ns);
         }
-        if let Some((lat, lon)) = lat_lon_deg {
+        if let Some([lat, lon, alt]) = fix_deg_m {
             let (ve, vn) = (scan.sigma_e_m.powi(2), scan.sigma_n_m.powi(2));
             let fix = LocationFix {
                 timestamp: Some(t),
-                frame_id: "lidar".into(),
+                frame_id: "base_link".into(),
                 latitude: lat,
                 longitude: lon,
-                altitude: scan.up_m,
+                altitude: alt,
                 position_covariance: vec![ve, 0.0, 0.0, 0.0, vn, 0.0, 0.0, 0.0, 0.0],
                 position_covariance_type: location_fix::PositionCovarianceType::DiagonalKnown
                     as i32,

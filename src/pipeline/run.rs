@@ -377,6 +377,8 @@ struct Job {
     k: u64,
     scan: Scan,
     motion: ScanMotion,
+    /// Vehicle latitude, longitude, height at the scan start (Foxglove export only).
+    fix_deg_m: Option<[f64; 3]>,
 }
 
 /// The Foxglove export of a recording, relative to the dataset.
@@ -437,7 +439,6 @@ fn label_recording(
         spec: &spec,
         durability,
         foxglove: foxglove.as_ref(),
-        projector: &drive.projector,
     };
     let selection = SelectionPlan::new(cfg, &drive.track, &drive.trajectory, drive.road.extent_m());
 
@@ -454,7 +455,13 @@ fn label_recording(
                     .par_bridge()
                     .map(|job: Job| -> Result<ScanMeta, FanoutError> {
                         let out = label_scan(&setup, &job.scan, &job.motion);
-                        let meta = outputs.write(job.k, job.scan.start_ns, &job.motion, out)?;
+                        let meta = outputs.write(
+                            job.k,
+                            job.scan.start_ns,
+                            &job.motion,
+                            job.fix_deg_m,
+                            out,
+                        )?;
                         progress.scan_written();
                         Ok(meta)
                     })
@@ -462,8 +469,18 @@ fn label_recording(
             })
         });
         let result = selection.decode(&drive.rec, &cfg.decode, &mut |k, scan, motion| {
-            tx.send(Job { k, scan, motion })
-                .map_err(|_| "the labelling workers stopped (see the error below)".to_string())
+            let fix_deg_m = foxglove.as_ref().and_then(|_| {
+                let b = &motion.base;
+                let (lat, lon) = drive.projector.inverse(b.east_m, b.north_m).ok()?;
+                Some([lat, lon, b.up_m])
+            });
+            tx.send(Job {
+                k,
+                scan,
+                motion,
+                fix_deg_m,
+            })
+            .map_err(|_| "the labelling workers stopped (see the error below)".to_string())
         });
         drop(tx);
         let metas = workers.join().map_err(|_| LabelError::WorkerPanicked)??;
