@@ -548,15 +548,7 @@ fn eval_finds_the_recordings_and_maps_the_manifest_records() {
     let dir = tmp.path().join("work");
     std::fs::create_dir_all(&dir).unwrap();
     simulate(&dir, "3", "2s", &[]);
-    let out = labeler_in(&dir)
-        .args(["--json", "run", "--every", "3m"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::ok_json(labeler_in(&dir).args(["--json", "run", "--every", "3m"]));
     let manifest: Value =
         serde_json::from_slice(&std::fs::read(dir.join("out/dataset/manifest.json")).unwrap())
             .unwrap();
@@ -574,17 +566,11 @@ fn eval_finds_the_recordings_and_maps_the_manifest_records() {
     // From another folder, with neither --recordings nor --maps.
     let elsewhere = tmp.path().join("elsewhere");
     std::fs::create_dir_all(&elsewhere).unwrap();
-    let out = labeler_in(&elsewhere)
-        .args(["--json", "eval", "--truth"])
-        .arg(dir.join("out/dataset"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let e = common::ok_json(
+        labeler_in(&elsewhere)
+            .args(["--json", "eval", "--truth"])
+            .arg(dir.join("out/dataset")),
     );
-    let e = json_of(&out.stdout);
     assert_eq!(e["scans"], manifest["scans"], "{e}");
     assert_eq!(e["unmatched_points"], 0);
     // An explicit folder still wins: an empty one has no recordings to find.

@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use crate::common::{labeler_in, simulate};
+use crate::common::{labeler_in, ok_json, simulate};
 
 #[test]
 fn the_python_loader_reads_what_run_wrote() {
@@ -31,15 +31,7 @@ fn the_python_loader_reads_what_run_wrote() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     simulate(dir, "4", "2s", &[]);
-    let out = labeler_in(dir)
-        .args(["run", "--every", "3m"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok_json(labeler_in(dir).args(["--json", "run", "--every", "3m"]));
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/python/test_labeler_dataset.py"

@@ -7,7 +7,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use image::{ImageEncoder, Rgb, RgbImage};
+use image::{Rgb, RgbImage};
 
 use super::labelled::LabelledScan;
 use super::preview::{viridis, IGNORE_RGB};
@@ -261,19 +261,7 @@ pub fn write_birdseye_with(
         path: path.display().to_string(),
         source,
     };
-    let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new_with_quality(
-        &mut png,
-        image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::Sub,
-    )
-    .write_image(
-        img.as_raw(),
-        img.width(),
-        img.height(),
-        image::ExtendedColorType::Rgb8,
-    )
-    .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+    let png = super::preview::encode_png(&img, image::codecs::png::FilterType::Sub).map_err(io)?;
     write_atomic_with(path, durability, |w| w.write_all(&png)).map_err(io)?;
     Ok((img.width(), img.height()))
 }

@@ -208,13 +208,23 @@ pub fn write_preview_with(
         path: path.display().to_string(),
         source,
     };
-    let mut png = Vec::new();
     // Paeth with the fast deflater: the doubled rows predict exactly from the row above, which
     // Sub cannot use (about half the bytes, and less deflate work).
+    let png = encode_png(&img, image::codecs::png::FilterType::Paeth).map_err(io)?;
+    write_atomic_with(path, durability, |w| w.write_all(&png)).map_err(io)?;
+    Ok((img.width(), img.height()))
+}
+
+/// An RGB image as PNG bytes, with the fast deflater and `filter`.
+pub(crate) fn encode_png(
+    img: &RgbImage,
+    filter: image::codecs::png::FilterType,
+) -> std::io::Result<Vec<u8>> {
+    let mut png = Vec::new();
     image::codecs::png::PngEncoder::new_with_quality(
         &mut png,
         image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::Paeth,
+        filter,
     )
     .write_image(
         img.as_raw(),
@@ -222,9 +232,8 @@ pub fn write_preview_with(
         img.height(),
         image::ExtendedColorType::Rgb8,
     )
-    .map_err(|e| io(std::io::Error::other(e.to_string())))?;
-    write_atomic_with(path, durability, |w| w.write_all(&png)).map_err(io)?;
-    Ok((img.width(), img.height()))
+    .map_err(|e| std::io::Error::other(e.to_string()))?;
+    Ok(png)
 }
 
 #[cfg(test)]

@@ -7,23 +7,16 @@ use std::collections::BTreeMap;
 use foxglove::messages::{Grid, LocationFix, PointCloud, SceneUpdate};
 use foxglove::Decode;
 
-use crate::common::{json_of, labeler_in, simulate};
+use crate::common::{labeler_in, ok_json, simulate};
 
 #[test]
 fn foxglove_export_holds_every_labelled_scan_with_published_schemas() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     simulate(dir, "6", "2s", &[]);
-    let out = labeler_in(dir)
-        .args(["--json", "run", "--every", "3m", "--export", "foxglove"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let scans = json_of(&out.stdout)["scans"].as_u64().unwrap() as usize;
+    let run =
+        ok_json(labeler_in(dir).args(["--json", "run", "--every", "3m", "--export", "foxglove"]));
+    let scans = run["scans"].as_u64().unwrap() as usize;
     assert!(scans >= 2, "{scans} scans");
     let ds = dir.join("out/dataset");
     let path = ds.join("foxglove/roundabout_s6.mcap");
