@@ -41,6 +41,8 @@ pub struct Config {
     pub select: crate::label::select::SelectConfig,
     /// Train/validation split.
     pub split: crate::dataset::split::SplitConfig,
+    /// Sharded runs (`run --shard`).
+    pub shard: crate::pipeline::window::ShardConfig,
     /// Dataset outputs.
     pub dataset: crate::dataset::DatasetConfig,
     /// Ground detection (Chu et al. 2017).
@@ -102,6 +104,7 @@ impl Config {
         self.label.validate().map_err(invalid("label"))?;
         self.select.validate().map_err(invalid("select"))?;
         self.split.validate().map_err(invalid("split"))?;
+        self.shard.validate().map_err(invalid("shard"))?;
         self.dataset.validate().map_err(invalid("dataset"))?;
         self.ground.validate().map_err(invalid("ground"))?;
         self.sim.validate().map_err(invalid("sim"))?;

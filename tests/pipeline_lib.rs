@@ -48,6 +48,7 @@ fn run_dataset_labels_a_drive_as_the_binary_does() {
         force: false,
         threads: 2,
         wait: false,
+        shard: None,
     };
     let count = Count::default();
     let r = pipeline::run_dataset(&plan, &count).unwrap();

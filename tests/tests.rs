@@ -25,6 +25,7 @@ mod dataset {
     mod foxglove;
     mod full_disk;
     mod pcd;
+    mod shard;
     mod writers;
 }
 

@@ -19,6 +19,7 @@ pub mod ground;
 pub mod ground_eval;
 pub mod inspect;
 pub mod map;
+pub mod merge;
 pub mod roadmap;
 pub mod run;
 pub mod simulate;
@@ -54,6 +55,8 @@ pub enum Command {
     /// Label a dataset: every recording × its HD map → labelled range images, Parquet,
     /// splits, ground-truth grids and a manifest under OUT/NAME/ (the main job).
     Run(run::RunArgs),
+    /// Join the partial datasets of a sharded run (`run --shard I/N`) into one dataset.
+    Merge(merge::MergeArgs),
     /// Regenerate a dataset's spatially disjoint train/validation split without relabelling.
     Split(split::SplitArgs),
     /// Map-derived ground-truth grids along a whole drive (every rotation or every N metres).
@@ -127,6 +130,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
     };
     match cli.command {
         Command::Run(args) => run::run(args, &ctx),
+        Command::Merge(args) => merge::run(args, &ctx),
         Command::Split(args) => split::run(args, &ctx),
         Command::Grids(args) => grids::run(args, &ctx),
         Command::Eval(args) => eval::run(args, &ctx),

@@ -14,7 +14,8 @@ use crate::dataset::fanout::Export;
 use crate::error::Outcome;
 use crate::label::select;
 use crate::motion;
-use crate::pipeline::{self, RunPlan, RunProgress, RunReport};
+use crate::pipeline::shard::{self, ShardSpec};
+use crate::pipeline::{self, RunPlan, RunProgress, RunReport, ShardRun};
 
 /// Example: `labeler run --every 10m` (recordings/ × maps/ → out/dataset/).
 ///
@@ -69,10 +70,32 @@ pub struct RunArgs {
     /// held), wait for it to finish instead of failing at once.
     #[arg(long)]
     pub wait: bool,
+    /// Label only shard I of N (1 ≤ I ≤ N) into the partial dataset OUT/NAME-shard-I-of-N;
+    /// `labeler merge` joins the N parts into the dataset a whole run gives. Every shard
+    /// plans the same work units from the same inputs (recordings; those longer than
+    /// [shard] window_s cut into time windows) and deals them by size, so the N tasks of a
+    /// Slurm array or a Ray job need no coordination. A finished shard rerun does nothing.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<ShardSpec>,
+    /// Cut recordings longer than DUR into time windows with --shard: 10m, 600s, 0 (never).
+    /// Overrides [shard] window_s.
+    #[arg(long, value_name = "DUR", value_parser = parse_window_s)]
+    pub window: Option<f64>,
+}
+
+/// A duration (`10m`, `600s`, `1h`) or 0.
+fn parse_window_s(s: &str) -> Result<f64, String> {
+    if s.trim().parse::<f64>() == Ok(0.0) {
+        return Ok(0.0);
+    }
+    super::simulate::parse_duration_s(s)
 }
 
 #[derive(Debug, Serialize)]
 struct RunSummary<'a> {
+    /// `I/N` for a sharded run's partial dataset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    shard: Option<String>,
     dataset: String,
     up_to_date: bool,
     recordings: usize,
@@ -129,6 +152,9 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     if let Some(c) = args.compensation {
         cfg.motion.compensation = c;
     }
+    if let Some(w) = args.window {
+        cfg.shard.window_s = w;
+    }
     let mut exports: Vec<Export> = args.export.clone();
     for e in &cfg.dataset.exports {
         exports.push(
@@ -173,17 +199,39 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     if maps.is_empty() {
         return Err(UsageError(format!("{}: no map (.osm, .geojson)", args.maps.display())).into());
     }
+    let (recordings, name, shard_run) = match args.shard {
+        None => (recordings, args.name.clone(), None),
+        Some(spec) => {
+            // One Foxglove file per recording: a recording's windows would each write it.
+            let window_s = if exports.contains(&Export::Foxglove) {
+                0.0
+            } else {
+                cfg.shard.window_s
+            };
+            let units = shard::plan_units(&recordings, window_s, &cfg.recording);
+            let run = ShardRun {
+                spec,
+                plan: units.iter().map(|u| u.found.unit_id()).collect(),
+            };
+            (
+                shard::assign(&units, spec),
+                spec.dataset_name(&args.name),
+                Some(run),
+            )
+        }
+    };
     let plan = RunPlan {
         recordings,
         ignored,
         maps,
         out_dir: args.out.clone(),
-        name: args.name.clone(),
+        name,
         config: cfg,
         exports,
         force: args.force,
         threads: args.threads.unwrap_or(0),
         wait: args.wait,
+        shard: shard_run,
     };
     let bars = Bars {
         ctx,
@@ -196,6 +244,7 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
 fn report(ctx: &Ctx, r: &RunReport, secs: f64) -> anyhow::Result<Outcome> {
     let m = &r.manifest;
     let s = RunSummary {
+        shard: m.shard.as_ref().map(|sh| format!("{}/{}", sh.index, sh.count)),
         dataset: r.dataset.display().to_string(),
         up_to_date: r.up_to_date,
         recordings: m.recordings.len(),
@@ -225,6 +274,15 @@ fn report(ctx: &Ctx, r: &RunReport, secs: f64) -> anyhow::Result<Outcome> {
         ""
     };
     println!("dataset      {}{up}", s.dataset);
+    if let Some(sh) = &m.shard {
+        println!(
+            "shard        {}/{}: {} of the run's {} work unit(s)",
+            sh.index,
+            sh.count,
+            sh.units.len(),
+            sh.plan.len()
+        );
+    }
     println!(
         "scans        {} labelled ({} train, {} val) from {} recording(s)",
         s.scans, s.train_scans, s.val_scans, s.recordings

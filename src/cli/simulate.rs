@@ -46,7 +46,7 @@ pub struct SimulateArgs {
     pub no_truth: bool,
 }
 
-fn parse_duration_s(s: &str) -> Result<f64, String> {
+pub(crate) fn parse_duration_s(s: &str) -> Result<f64, String> {
     let s = s.trim();
     let (num, mul) = if let Some(v) = s.strip_suffix("ms") {
         (v, 1e-3)

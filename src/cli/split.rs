@@ -14,7 +14,7 @@ use crate::label::select::parse_distance_m;
 
 /// Example: `labeler split out/dataset --val 0.25 --tile 300m --seed 3`
 ///
-/// Rewrites splits/train.txt, splits/val.txt, dataset.parquet (its split column) and
+/// Rewrites splits/train.txt, splits/val.txt, splits/buffer.txt, dataset.parquet (its split column) and
 /// manifest.json (split summary, train statistics) from the dataset's state files; the
 /// labelled scans are not touched. Options default to the dataset's current split settings.
 #[derive(Debug, Args)]
@@ -30,6 +30,10 @@ pub struct SplitArgs {
     /// Seed of the tile shuffle.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Training scans closer than DIST to a validation scan are left out of both splits
+    /// (split "buffer"): 50m, 0 keeps them.
+    #[arg(long, value_name = "DIST", value_parser = parse_distance_m)]
+    pub buffer: Option<f64>,
     /// When another process is writing or reading the dataset (its lock OUT/.NAME.lock is
     /// held), wait for it to finish instead of failing at once.
     #[arg(long)]
@@ -52,13 +56,14 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         val_fraction: args.val.unwrap_or(old.split.val_fraction),
         tile_m: args.tile.unwrap_or(old.split.tile_m),
         seed: args.seed.unwrap_or(old.split.seed),
+        buffer_m: args.buffer.unwrap_or(old.split.buffer_m),
     };
     split
         .validate()
         .map_err(|m| UsageError(format!("split: {m}")))?;
     let mut states: Vec<RecordingState> = Vec::new();
     for r in &old.recordings {
-        let p = dir.join("state").join(format!("{}.json", r.recording));
+        let p = dir.join(r.state_file());
         let b = std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?;
         states.push(
             serde_json::from_slice(&b).with_context(|| format!("{}: unreadable", p.display()))?,
@@ -83,19 +88,23 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             maps_dir: old.maps_dir.clone(),
             map_repairs: old.map_repairs.clone(),
             durability: crate::dataset::Durability::Fsync,
+            shard: old.shard.clone(),
         },
     )?;
     if ctx.json {
         println!("{}", serde_json::to_string(&m.split)?);
     } else {
         println!(
-            "split        {} train / {} val scans ({} / {} tiles of {} m, seed {})",
+            "split        {} train / {} val scans ({} / {} tiles of {} m, seed {}), {} within {} m \
+             of validation left out",
             m.split.train_scans,
             m.split.val_scans,
             m.split.train_tiles,
             m.split.val_tiles,
             m.split.tile_m,
-            m.split.seed
+            m.split.seed,
+            m.split.buffer_scans,
+            m.split.buffer_m
         );
         if let Some(d) = m.split.min_train_val_distance_m {
             println!("closest      train and val scans {d:.1} m apart");

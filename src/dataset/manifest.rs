@@ -23,8 +23,15 @@ pub struct SplitSummary {
     pub val_fraction: f64,
     pub tile_m: f64,
     pub seed: u64,
+    /// Training scans this close to a validation scan are left out, metres (0 in manifests
+    /// of versions without the buffer).
+    #[serde(default)]
+    pub buffer_m: f64,
     pub train_scans: usize,
     pub val_scans: usize,
+    /// Scans left out of both splits by the buffer.
+    #[serde(default)]
+    pub buffer_scans: usize,
     pub train_tiles: usize,
     pub val_tiles: usize,
     /// Smallest distance between a training and a validation scan position, metres.
@@ -45,6 +52,34 @@ pub struct InputRecord {
     pub skips: BTreeMap<String, u64>,
     pub lost: u64,
     pub lost_reasons: Vec<String>,
+    /// A sharded run's time window of the recording (see [`RecordingState::window`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window: Option<crate::pipeline::window::Window>,
+}
+
+impl InputRecord {
+    /// The state file of this input, relative to the dataset folder.
+    pub fn state_file(&self) -> String {
+        format!(
+            "state/{}.json",
+            crate::pipeline::window::unit_id(&self.recording, self.window.as_ref())
+        )
+    }
+}
+
+/// What a partial dataset of a sharded run (`run --shard I/N`) holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardSummary {
+    pub index: u32,
+    pub count: u32,
+    /// Work units of the whole run, in plan order (recording ids, windows suffixed).
+    pub plan: Vec<String>,
+    /// This shard's units.
+    pub units: Vec<String>,
+    /// This shard's units that could not be labelled ("unit: error").
+    pub failed: Vec<String>,
+    /// Hash of the settings that change labels: parts merge only when it is the same.
+    pub settings: String,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -70,6 +105,9 @@ pub struct Manifest {
     pub split: SplitSummary,
     pub train_stats: Vec<ChannelStat>,
     pub files: Vec<String>,
+    /// Set in a sharded run's partial dataset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardSummary>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -94,6 +132,8 @@ pub struct FinalizeInputs<'a> {
     pub map_repairs: BTreeMap<String, crate::map::RepairSummary>,
     /// How the files written are made durable.
     pub durability: super::Durability,
+    /// A sharded run's partial dataset.
+    pub shard: Option<ShardSummary>,
 }
 
 /// A dataset-level file that could not be written.
@@ -151,7 +191,7 @@ pub fn finalize(
     let sides = split::assign(&keys, inputs.split);
 
     // Splits.
-    for side in [Side::Train, Side::Val] {
+    for side in [Side::Train, Side::Val, Side::Buffer] {
         let mut text = String::new();
         for (s, _) in scans.iter().zip(&sides).filter(|(_, x)| **x == side) {
             text.push_str(&s.name);
@@ -200,24 +240,18 @@ pub fn finalize(
     };
     let mut train_tiles = std::collections::BTreeSet::new();
     let mut val_tiles = std::collections::BTreeSet::new();
-    let mut min_d: Option<f64> = None;
     for (s, side) in scans.iter().zip(&sides) {
         match side {
-            Side::Train => train_tiles.insert(tile(s)),
-            Side::Val => val_tiles.insert(tile(s)),
-        };
-    }
-    for (a, sa) in scans.iter().zip(&sides) {
-        if *sa != Side::Val {
-            continue;
-        }
-        for (b, sb) in scans.iter().zip(&sides) {
-            if *sb == Side::Train && a.crs == b.crs {
-                let d = ((a.east_m - b.east_m).powi(2) + (a.north_m - b.north_m).powi(2)).sqrt();
-                min_d = Some(min_d.map_or(d, |m: f64| m.min(d)));
+            Side::Train => {
+                train_tiles.insert(tile(s));
             }
+            Side::Val => {
+                val_tiles.insert(tile(s));
+            }
+            Side::Buffer => {}
         }
     }
+    let min_d = split::min_train_val_distance_m(&keys, &sides);
 
     let mut skips: BTreeMap<String, u64> = BTreeMap::new();
     let mut recordings = Vec::new();
@@ -242,9 +276,11 @@ pub fn finalize(
             skips: rs,
             lost: st.lost,
             lost_reasons: st.lost_reasons.clone(),
+            window: st.window,
         });
     }
-    let val_scans = sides.iter().filter(|s| **s == Side::Val).count();
+    let count = |x: Side| sides.iter().filter(|s| **s == x).count();
+    let (val_scans, buffer_scans) = (count(Side::Val), count(Side::Buffer));
     let manifest = Manifest {
         tool: "labeler".into(),
         tool_version: env!("CARGO_PKG_VERSION").into(),
@@ -262,8 +298,10 @@ pub fn finalize(
             val_fraction: inputs.split.val_fraction,
             tile_m: inputs.split.tile_m,
             seed: inputs.split.seed,
-            train_scans: scans.len() - val_scans,
+            buffer_m: inputs.split.buffer_m,
+            train_scans: scans.len() - val_scans - buffer_scans,
             val_scans,
+            buffer_scans,
             train_tiles: train_tiles.len(),
             val_tiles: val_tiles.len(),
             min_train_val_distance_m: min_d,
@@ -273,10 +311,12 @@ pub fn finalize(
             "dataset.parquet".to_string(),
             "splits/train.txt".into(),
             "splits/val.txt".into(),
+            "splits/buffer.txt".into(),
         ]
         .into_iter()
         .chain(kitti_files)
         .collect(),
+        shard: inputs.shard,
     };
     let json = serde_json::to_vec_pretty(&manifest).map_err(ManifestError::Json)?;
     let mpath = dir.join("manifest.json");

@@ -1,6 +1,9 @@
 //! Spatially disjoint train/validation splits: scans are grouped by square geographic tiles
 //! of the map CRS and whole tiles go to one side, as the paper split its data by location, so
-//! no validation scan shares a tile with a training scan.
+//! no validation scan shares a tile with a training scan. Tiles alone still let a training
+//! scan sit a metre from a validation scan across a tile edge, both seeing the same place, so
+//! training scans within `buffer_m` of a validation scan are left out of both splits
+//! ([`Side::Buffer`]).
 
 use std::collections::BTreeMap;
 
@@ -19,6 +22,10 @@ pub struct SplitConfig {
     pub tile_m: f64,
     /// Seed of the tile shuffle. Default 0.
     pub seed: u64,
+    /// Training scans closer than this to a validation scan (same CRS) are left out of both
+    /// splits, metres; 0 keeps them. Default 50 (about the range at which a VLP-32C still
+    /// sees the ground, so a training scan never sees what a validation scan sees).
+    pub buffer_m: f64,
 }
 
 impl Default for SplitConfig {
@@ -27,6 +34,7 @@ impl Default for SplitConfig {
             val_fraction: 0.2,
             tile_m: 200.0,
             seed: 0,
+            buffer_m: 50.0,
         }
     }
 }
@@ -45,6 +53,12 @@ impl SplitConfig {
                 self.tile_m
             ));
         }
+        if !(self.buffer_m.is_finite() && self.buffer_m >= 0.0) {
+            return Err(format!(
+                "buffer_m = {}, expected a length of 0 or more",
+                self.buffer_m
+            ));
+        }
         Ok(())
     }
 }
@@ -55,6 +69,8 @@ impl SplitConfig {
 pub enum Side {
     Train,
     Val,
+    /// In a training tile but within `buffer_m` of a validation scan: in neither split.
+    Buffer,
 }
 
 impl Side {
@@ -62,8 +78,51 @@ impl Side {
         match self {
             Side::Train => "train",
             Side::Val => "val",
+            Side::Buffer => "buffer",
         }
     }
+}
+
+/// Positions of one CRS in an R-tree, for nearest-neighbour queries.
+struct Points(std::collections::HashMap<String, rstar::RTree<[f64; 2]>>);
+
+impl Points {
+    fn new<'a>(scans: impl Iterator<Item = &'a (String, f64, f64)>) -> Points {
+        let mut by_crs: std::collections::HashMap<String, Vec<[f64; 2]>> = Default::default();
+        for (crs, e, n) in scans {
+            by_crs.entry(crs.clone()).or_default().push([*e, *n]);
+        }
+        Points(
+            by_crs
+                .into_iter()
+                .map(|(k, v)| (k, rstar::RTree::bulk_load(v)))
+                .collect(),
+        )
+    }
+
+    /// Distance to the nearest point of the same CRS, metres.
+    fn nearest_m(&self, crs: &str, e: f64, n: f64) -> Option<f64> {
+        let p = self.0.get(crs)?.nearest_neighbor(&[e, n])?;
+        Some(((p[0] - e).powi(2) + (p[1] - n).powi(2)).sqrt())
+    }
+}
+
+/// The smallest distance between a training and a validation scan of the same CRS, metres
+/// (None without such a pair).
+pub fn min_train_val_distance_m(scans: &[(String, f64, f64)], sides: &[Side]) -> Option<f64> {
+    let val = Points::new(
+        scans
+            .iter()
+            .zip(sides)
+            .filter(|(_, s)| **s == Side::Val)
+            .map(|(p, _)| p),
+    );
+    scans
+        .iter()
+        .zip(sides)
+        .filter(|(_, s)| **s == Side::Train)
+        .filter_map(|((crs, e, n), _)| val.nearest_m(crs, *e, *n))
+        .min_by(f64::total_cmp)
 }
 
 /// Tile index of a position (east, north) in metres. Tiles of different CRSs never mix: the
@@ -79,7 +138,9 @@ pub fn tile_of(east_m: f64, north_m: f64, tile_m: f64) -> (i64, i64) {
 /// validation, in that order, while the validation count stays at or under the target
 /// `round(val_fraction · n)`; a tile that would overshoot is skipped, so the ratio is met as
 /// closely as whole tiles allow. With more than one tile and `val_fraction > 0`, at least one
-/// tile goes to validation.
+/// tile goes to validation. Then training scans within `buffer_m` of a validation scan become
+/// [`Side::Buffer`]: validation keeps every scan of its tiles (it is the scarce side), and no
+/// training scan lies within `buffer_m` of a validation scan.
 pub fn assign(scans: &[(String, f64, f64)], cfg: &SplitConfig) -> Vec<Side> {
     let mut tiles: BTreeMap<(String, i64, i64), Vec<usize>> = BTreeMap::new();
     for (i, (crs, e, n)) in scans.iter().enumerate() {
@@ -108,6 +169,20 @@ pub fn assign(scans: &[(String, f64, f64)], cfg: &SplitConfig) -> Vec<Side> {
             }
         }
     }
+    if cfg.buffer_m > 0.0 {
+        let val = Points::new(
+            scans
+                .iter()
+                .zip(&side)
+                .filter(|(_, s)| **s == Side::Val)
+                .map(|(p, _)| p),
+        );
+        for ((crs, e, n), s) in scans.iter().zip(side.iter_mut()) {
+            if *s == Side::Train && val.nearest_m(crs, *e, *n).is_some_and(|d| d < cfg.buffer_m) {
+                *s = Side::Buffer;
+            }
+        }
+    }
     side
 }
 
@@ -122,9 +197,17 @@ mod tests {
     }
 
     #[test]
+    fn no_buffer() -> SplitConfig {
+        SplitConfig {
+            buffer_m: 0.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
     fn tiles_never_straddle_the_split() {
         let scans = line(500, 10.0); // 5 km, 25 tiles of 20 scans
-        let cfg = SplitConfig::default();
+        let cfg = no_buffer();
         let side = assign(&scans, &cfg);
         let mut by_tile: BTreeMap<(i64, i64), Vec<Side>> = BTreeMap::new();
         for (s, &(_, e, n)) in side.iter().zip(&scans) {
@@ -170,5 +253,91 @@ mod tests {
             all_one.iter().all(|s| *s == Side::Train),
             "one tile: no split possible"
         );
+    }
+
+    /// A winding drive: a square spiral of 10 m steps, so tiles touch on every side.
+    fn spiral(n: usize) -> Vec<(String, f64, f64)> {
+        let (mut e, mut nn, mut dir, mut leg, mut left) = (0.0, 0.0, 0usize, 1usize, 1usize);
+        let mut v = Vec::new();
+        for i in 0..n {
+            v.push(("EPSG:32631".to_string(), e, nn));
+            let (de, dn) = [(10.0, 0.0), (0.0, 10.0), (-10.0, 0.0), (0.0, -10.0)][dir];
+            e += de;
+            nn += dn;
+            left -= 1;
+            if left == 0 {
+                dir = (dir + 1) % 4;
+                if dir % 2 == 0 {
+                    leg += 1;
+                }
+                left = leg * 3 + i % 2;
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn buffer_leaves_out_exactly_the_training_scans_near_validation() {
+        let scans = spiral(2000);
+        let cfg = SplitConfig::default();
+        let side = assign(&scans, &cfg);
+        let plain = assign(&scans, &no_buffer());
+        let d = |a: &(String, f64, f64), b: &(String, f64, f64)| {
+            ((a.1 - b.1).powi(2) + (a.2 - b.2).powi(2)).sqrt()
+        };
+        // Brute force: a scan is Buffer iff it is Train without the buffer and a validation
+        // scan lies closer than buffer_m.
+        let mut buffered = 0;
+        for (i, s) in scans.iter().enumerate() {
+            let near_val = scans
+                .iter()
+                .zip(&plain)
+                .any(|(o, p)| *p == Side::Val && d(s, o) < cfg.buffer_m);
+            let expect = match plain[i] {
+                Side::Train if near_val => Side::Buffer,
+                p => p,
+            };
+            assert_eq!(side[i], expect, "scan {i}");
+            buffered += (side[i] == Side::Buffer) as usize;
+        }
+        assert!(buffered > 0, "the spiral crosses tile edges");
+        let brute = scans
+            .iter()
+            .zip(&side)
+            .filter(|(_, s)| **s == Side::Train)
+            .flat_map(|(a, _)| {
+                scans
+                    .iter()
+                    .zip(&side)
+                    .filter(|(_, s)| **s == Side::Val)
+                    .map(move |(b, _)| d(a, b))
+            })
+            .min_by(f64::total_cmp);
+        let fast = min_train_val_distance_m(&scans, &side);
+        assert_eq!(fast, brute);
+        assert!(fast.unwrap() >= cfg.buffer_m);
+        let plain_min = min_train_val_distance_m(&scans, &plain).unwrap();
+        assert!(plain_min < cfg.buffer_m, "without the buffer: {plain_min} m");
+    }
+
+    #[test]
+    fn buffer_ignores_other_crs() {
+        let mut scans = line(40, 10.0);
+        for s in scans.iter_mut().skip(20) {
+            s.0 = "EPSG:32632".into();
+            s.1 -= 200.0; // same coordinates as the first half, another zone
+        }
+        let side = assign(&scans, &SplitConfig::default());
+        let plain = assign(&scans, &no_buffer());
+        for (i, (a, b)) in side.iter().zip(&plain).enumerate() {
+            if *b == Side::Train && *a == Side::Buffer {
+                let near = scans.iter().zip(&plain).any(|(o, p)| {
+                    *p == Side::Val
+                        && o.0 == scans[i].0
+                        && ((o.1 - scans[i].1).powi(2) + (o.2 - scans[i].2).powi(2)).sqrt() < 50.0
+                });
+                assert!(near, "scan {i} buffered by a scan of another CRS");
+            }
+        }
     }
 }

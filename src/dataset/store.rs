@@ -69,6 +69,18 @@ pub struct RecordingState {
     pub lost: u64,
     pub lost_reasons: Vec<String>,
     pub scans: Vec<ScanMeta>,
+    /// Only this time window of the recording was labelled (a sharded run's unit): `skips`
+    /// and `candidates` count the window's rotations, while `lost`, `distance_m` and
+    /// `duration_s` cover the recording from its start to the window's end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window: Option<crate::pipeline::window::Window>,
+}
+
+impl RecordingState {
+    /// The work unit's id, which names its state file.
+    pub fn unit_id(&self) -> String {
+        crate::pipeline::window::unit_id(&self.recording, self.window.as_ref())
+    }
 }
 
 /// The two folders of a dataset.
@@ -210,20 +222,31 @@ impl Store {
 
     /// Bring a recording's finished files from the current dataset into staging.
     pub fn adopt(&self, state: &RecordingState) -> io::Result<()> {
+        self.link_files(&self.final_dir, state)?;
+        self.save(state)
+    }
+
+    /// Hard-link (or copy, across filesystems) the files of `state` from the dataset folder
+    /// `src` into staging; returns how many.
+    pub fn link_files(&self, src: &Path, state: &RecordingState) -> io::Result<usize> {
+        let mut n = 0;
         for scan in &state.scans {
             for f in &scan.files {
-                let src = self.final_dir.join(f);
+                let from = src.join(f);
                 let dst = self.staging_dir.join(f);
                 if let Some(parent) = dst.parent() {
                     fs::create_dir_all(parent)?;
                 }
                 let _ = fs::remove_file(&dst);
-                if fs::hard_link(&src, &dst).is_err() {
-                    fs::copy(&src, &dst)?;
+                if fs::hard_link(&from, &dst).is_err() {
+                    fs::copy(&from, &dst).map_err(|e| {
+                        io::Error::new(e.kind(), format!("{}: {e}", from.display()))
+                    })?;
                 }
+                n += 1;
             }
         }
-        self.save(state)
+        Ok(n)
     }
 
     /// Delete the staged files of a recording whose staged state is stale (before relabelling).
@@ -233,12 +256,12 @@ impl Store {
                 let _ = fs::remove_file(self.staging_dir.join(f));
             }
         }
-        let _ = fs::remove_file(state_path(&self.staging_dir, &state.recording));
+        let _ = fs::remove_file(state_path(&self.staging_dir, &state.unit_id()));
     }
 
     /// Record a recording as finished in staging (after all its files are written).
     pub fn save(&self, state: &RecordingState) -> io::Result<()> {
-        let path = state_path(&self.staging_dir, &state.recording);
+        let path = state_path(&self.staging_dir, &state.unit_id());
         let json = serde_json::to_vec_pretty(state).map_err(io::Error::other)?;
         // The staging folder is synced as a whole at commit.
         super::write_atomic_with(&path, super::Durability::Deferred, |w| w.write_all(&json))
@@ -355,6 +378,7 @@ mod tests {
 
     fn state(rec: &str, files: &[&str]) -> RecordingState {
         RecordingState {
+            window: None,
             recording: rec.into(),
             key: "k".into(),
             map: "m".into(),

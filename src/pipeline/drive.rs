@@ -74,6 +74,15 @@ pub struct Found {
     pub path: PathBuf,
     /// File name used in the dataset (state file, scan names).
     pub id: String,
+    /// Only this time window of it (a sharded run's work unit).
+    pub window: Option<super::window::Window>,
+}
+
+impl Found {
+    /// The work unit's id (its state file): the id, with the window's suffix.
+    pub fn unit_id(&self) -> String {
+        super::window::unit_id(&self.id, self.window.as_ref())
+    }
 }
 
 /// Recordings in `dir`: .mcap and .db3 files and rosbag2 folders (metadata.yaml). A .db3
@@ -105,6 +114,7 @@ pub fn find_recordings(dir: &Path) -> Result<(Vec<Found>, Vec<String>), DriveErr
                 found.push(Found {
                     path: p.clone(),
                     id: name,
+                    window: None,
                 });
             }
             continue;
@@ -118,6 +128,7 @@ pub fn find_recordings(dir: &Path) -> Result<(Vec<Found>, Vec<String>), DriveErr
                 found.push(Found {
                     path: p.clone(),
                     id: stem,
+                    window: None,
                 })
             }
             Some("pcap") | Some("pcapng") => ignored.push(format!(

@@ -6,15 +6,20 @@
 //!   holds it ([`open_drive`]);
 //! - [`selection`]: which rotations of a drive are labelled ([`SelectionPlan`]);
 //! - [`label`]: one rotation labelled ([`label_scan`]);
-//! - [`run`]: a whole labelling run into a dataset ([`run_dataset`]);
+//! - [`run`]: a whole labelling run into a dataset ([`run_dataset`]), or one shard of it
+//!   ([`shard`]: work units dealt to shards);
+//! - [`merge`]: partial datasets of a sharded run joined into one ([`merge_datasets`]);
 //! - [`roadmap`]: the evidential road mapper over a drive ([`roadmap::RoadMapping`]).
 
 pub mod decode;
 pub mod drive;
 pub mod label;
+pub mod merge;
 pub mod roadmap;
 pub mod run;
 pub mod selection;
+pub mod shard;
+pub mod window;
 
 pub use self::decode::{
     decode_opened, decode_recording, decode_selected, resolve_calibration, DecodeSummary,
@@ -28,6 +33,7 @@ pub use self::label::{
     ScanMotion, LABEL_CHANNELS,
 };
 pub use self::run::{
-    run_dataset, LabelError, NoProgress, RunError, RunPlan, RunProgress, RunReport,
+    run_dataset, LabelError, NoProgress, RunError, RunPlan, RunProgress, RunReport, ShardRun,
 };
+pub use self::merge::{merge_datasets, MergeError, MergePlan, MergeReport};
 pub use self::selection::{Decision, SelectionOutcome, SelectionPlan};

@@ -52,6 +52,17 @@ pub struct RunPlan {
     pub threads: usize,
     /// When another process holds the dataset's lock, wait for it instead of failing.
     pub wait: bool,
+    /// One shard of a sharded run: `recordings` are this shard's units, the dataset is the
+    /// partial one ([`super::shard`]).
+    pub shard: Option<ShardRun>,
+}
+
+/// A shard's place in the sharded run.
+#[derive(Debug, Clone)]
+pub struct ShardRun {
+    pub spec: super::shard::ShardSpec,
+    /// Every unit of the run (ids, in plan order).
+    pub plan: Vec<String>,
 }
 
 /// Hooks for a progress display; every method has a default that does nothing.
@@ -210,7 +221,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
         plan.recordings.len(),
         t_hash.done()
     );
-    let ids: Vec<String> = plan.recordings.iter().map(|f| f.id.clone()).collect();
+    let ids: Vec<String> = plan.recordings.iter().map(|f| f.unit_id()).collect();
     let report = |manifest, up_to_date, relabelled, reused, failed| RunReport {
         dataset: dataset_dir.clone(),
         manifest,
@@ -229,6 +240,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
         m.split.val_fraction == cfg.split.val_fraction
             && m.split.tile_m == cfg.split.tile_m
             && m.split.seed == cfg.split.seed
+            && m.split.buffer_m == cfg.split.buffer_m
     };
     let unchanged = !plan.force
         && store.current_recordings() == {
@@ -240,7 +252,11 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
             .recordings
             .iter()
             .zip(&keys)
-            .all(|(f, k)| store.current(&f.id).is_some_and(|s| &s.key == k));
+            .all(|(f, k)| {
+                store
+                    .current(&f.unit_id())
+                    .is_some_and(|s| &s.key == k && s.window == f.window)
+            });
     if let Some(m) = previous.filter(|m| unchanged && same_split(m)) {
         return Ok(report(m, true, vec![], ids, vec![]));
     }
@@ -257,24 +273,26 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
     let mut reused = Vec::new();
     let mut failed = Vec::new();
     for (f, key) in plan.recordings.iter().zip(&keys) {
+        let unit = f.unit_id();
+        let same = |s: &RecordingState| &s.key == key && s.window == f.window;
         if !plan.force {
-            if let Some(st) = store.staged(&f.id).filter(|s| &s.key == key) {
-                log::info!("{}: resumed from the interrupted run", f.id);
-                reused.push(f.id.clone());
+            if let Some(st) = store.staged(&unit).filter(same) {
+                log::info!("{unit}: resumed from the interrupted run");
+                reused.push(unit);
                 states.push(st);
                 continue;
             }
-            if let Some(st) = store.current(&f.id).filter(|s| &s.key == key) {
+            if let Some(st) = store.current(&unit).filter(same) {
                 store.adopt(&st).map_err(io_err(
                     "cannot reuse the previous dataset's files in",
                     &store.staging_dir,
                 ))?;
-                reused.push(f.id.clone());
+                reused.push(unit);
                 states.push(st);
                 continue;
             }
         }
-        if let Some(st) = store.staged(&f.id) {
+        if let Some(st) = store.staged(&unit) {
             store.discard_staged(&st);
         }
         match label_recording(plan, f, key, &store, durability, &pool, progress) {
@@ -283,7 +301,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                     "cannot record the recording's state in",
                     &store.staging_dir,
                 ))?;
-                relabelled.push(f.id.clone());
+                relabelled.push(unit);
                 states.push(st);
             }
             Err(LabelError::Write(source)) => {
@@ -306,7 +324,9 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
             }
         }
     }
-    if states.is_empty() {
+    // A shard may hold no unit (more shards than units) or only failed ones: its partial
+    // dataset still says so, for the merge.
+    if states.is_empty() && plan.shard.is_none() {
         return Err(RunError::NothingLabelled { failed });
     }
     let rows = states
@@ -346,6 +366,14 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
                 })
                 .collect(),
             durability,
+            shard: plan.shard.as_ref().map(|sh| manifest::ShardSummary {
+                index: sh.spec.index,
+                count: sh.spec.count,
+                plan: sh.plan.clone(),
+                units: ids.clone(),
+                failed: failed.clone(),
+                settings: settings.clone(),
+            }),
         },
     )?;
     log::info!(
@@ -440,7 +468,8 @@ fn label_recording(
         durability,
         foxglove: foxglove.as_ref(),
     };
-    let selection = SelectionPlan::new(cfg, &drive.track, &drive.trajectory, drive.road.extent_m());
+    let selection = SelectionPlan::new(cfg, &drive.track, &drive.trajectory, drive.road.extent_m())
+        .with_window(f.window);
 
     progress.recording_started(&f.id);
     // Room for the decoder to run ahead (a decoded rotation is about 2 MB): through a stretch of
@@ -533,6 +562,7 @@ fn label_recording(
             )
             .collect(),
         scans: metas,
+        window: f.window,
     })
 }
 

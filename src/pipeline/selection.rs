@@ -13,6 +13,7 @@ use crate::sensor::velodyne::{DecodeConfig, Scan, SkipPoints};
 
 use super::decode::{decode_selected, PipelineError, SelectedSummary};
 use super::label::{speed_measured, ScanMotion};
+use super::window::Window;
 
 /// The selection over one drive. Interior mutability: the decoder asks `due` while the
 /// rotations it hands back are taken.
@@ -25,7 +26,13 @@ pub struct SelectionPlan<'d> {
     skip_points: SkipPoints,
     /// [min east, min north, max east, max north] of the road map, m.
     extent_m: [f64; 4],
+    /// Label only rotations starting in this window (a sharded run's unit).
+    window: Option<Window>,
 }
+
+/// How long after a window's end decoding goes on, so that the rotations starting inside it
+/// are assembled whole (a rotation lasts 0.1 s at 10 Hz, 0.2 s at the slowest 5 Hz).
+const WINDOW_TAIL_NS: i64 = 1_000_000_000;
 
 /// What happens to one decoded rotation.
 #[derive(Debug, Clone, Copy)]
@@ -44,7 +51,7 @@ pub struct SelectionOutcome {
     pub candidates: u64,
     /// Rotations not labelled, by reason.
     pub skips: SkipCounts,
-    /// Rotations labelled (handed to the caller), numbered 0.. in this order.
+    /// Rotations labelled (handed to the caller).
     pub labelled: u64,
 }
 
@@ -73,7 +80,26 @@ impl<'d> SelectionPlan<'d> {
                     .into(),
             },
             extent_m,
+            window: None,
         }
+    }
+
+    /// Label only the rotations starting in `window`; decoding stops after it. The rotations
+    /// before it are decoded and decided as in a whole run (the walk has to reach the window
+    /// in the same state), so its rotations get the numbers a whole run gives them.
+    pub fn with_window(mut self, window: Option<Window>) -> SelectionPlan<'d> {
+        self.window = window;
+        self
+    }
+
+    /// No packet after this stamp is needed.
+    fn stop_ns(&self) -> i64 {
+        self.window
+            .map_or(i64::MAX, |w| w.to_ns.saturating_add(WINDOW_TAIL_NS))
+    }
+
+    fn in_window(&self, t_ns: i64) -> bool {
+        self.window.is_none_or(|w| w.contains(t_ns))
     }
 
     pub fn odometer(&self) -> &Odometer {
@@ -82,13 +108,16 @@ impl<'d> SelectionPlan<'d> {
 
     /// Whether a packet stamped `t_ns` may belong to a rotation that is due.
     pub fn due(&self, t_ns: i64) -> bool {
-        self.selector.borrow().due(self.odometer.at(t_ns))
+        t_ns <= self.stop_ns() && self.selector.borrow().due(self.odometer.at(t_ns))
     }
 
     /// Whether no packet stamped within [a, b] can be due given what was taken so far.
     /// `due` is monotone in time between takes (the odometer never decreases), so a span whose
     /// end is not due and that lies inside the track holds no due packet.
     pub fn never_due(&self, a_ns: i64, b_ns: i64) -> bool {
+        if a_ns > self.stop_ns() {
+            return true;
+        }
         self.skip_chunks
             && self.odometer.at(a_ns).is_some()
             && self
@@ -147,7 +176,8 @@ impl<'d> SelectionPlan<'d> {
     }
 
     /// Decode `rec` under this plan; every rotation to label goes to `on_label` with its
-    /// number (0, 1, … in stamp order) and motion.
+    /// number (0, 1, … in stamp order over the whole recording) and motion. With a window,
+    /// only the rotations starting in it are handed on and counted.
     pub fn decode(
         &self,
         rec: &Recording,
@@ -155,6 +185,7 @@ impl<'d> SelectionPlan<'d> {
         on_label: &mut dyn FnMut(u64, Scan, ScanMotion) -> Result<(), String>,
     ) -> Result<SelectionOutcome, PipelineError> {
         let mut out = SelectionOutcome::default();
+        let mut numbered = 0u64;
         let mut due = |t_ns: i64| self.due(t_ns);
         let never_due = |a_ns: i64, b_ns: i64| self.never_due(a_ns, b_ns);
         let decoded = decode_selected(
@@ -165,15 +196,22 @@ impl<'d> SelectionPlan<'d> {
             Some(&never_due),
             &self.skip_points,
             &mut |scan: Scan| {
-                out.candidates += 1;
+                let mine = self.in_window(scan.start_ns);
+                out.candidates += mine as u64;
                 match self.decide(&scan) {
                     Decision::Label(motion) => {
-                        let k = out.labelled;
+                        let k = numbered;
+                        numbered += 1;
+                        if !mine {
+                            return Ok(());
+                        }
                         out.labelled += 1;
                         on_label(k, scan, motion)
                     }
                     Decision::Skip(reason) => {
-                        *out.skips.entry(reason).or_default() += 1;
+                        if mine {
+                            *out.skips.entry(reason).or_default() += 1;
+                        }
                         Ok(())
                     }
                 }

@@ -73,6 +73,19 @@ impl McapPart {
         out
     }
 
+    /// (first, last) message log time from the summary's statistics, ns.
+    pub(crate) fn summary_time_span_ns(&self) -> Option<(i64, i64)> {
+        let summary = mcap::Summary::read(&self.map).ok()??;
+        let st = summary.stats.as_ref()?;
+        if st.message_count == 0 {
+            return None;
+        }
+        Some((
+            i64::try_from(st.message_start_time).ok()?,
+            i64::try_from(st.message_end_time).ok()?,
+        ))
+    }
+
     /// Topics with counts and stamps: one streaming pass over the messages.
     pub(crate) fn topics(&self) -> Result<Vec<TopicInfo>, RecordingError> {
         let mut topics: BTreeMap<String, TopicInfo> = self

@@ -280,6 +280,27 @@ impl Recording {
         Ok(out)
     }
 
+    /// (first, last) log time over all messages, ns, from the MCAP summary's statistics or
+    /// the db3 index where they exist (else one streaming pass, as [`Recording::topics`]);
+    /// None for an empty recording.
+    pub fn quick_time_span_ns(&self) -> Result<Option<(i64, i64)>, RecordingError> {
+        let mut span: Option<(i64, i64)> = None;
+        for part in &self.parts {
+            let s = match part {
+                Part::Mcap(p) => match p.summary_time_span_ns() {
+                    Some(s) => Some(s),
+                    None => Self::time_span_ns(&p.topics()?),
+                },
+                other => Self::time_span_ns(&other.topics(self.ports)?),
+            };
+            span = match (span, s) {
+                (Some(a), Some(b)) => Some((a.0.min(b.0), a.1.max(b.1))),
+                (a, b) => a.or(b),
+            };
+        }
+        Ok(span)
+    }
+
     /// (first, last) log time over all topics, ns; None for an empty recording.
     pub fn time_span_ns(topics: &[TopicInfo]) -> Option<(i64, i64)> {
         let first = topics.iter().filter_map(|t| t.first_ns).min()?;

@@ -106,7 +106,7 @@ pub fn consistent_scans(ds: &Path) -> usize {
         .num_rows() as usize;
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(ds.join("manifest.json")).unwrap()).unwrap();
-    let split_lines = ["train", "val"]
+    let split_lines = ["train", "val", "buffer"]
         .iter()
         .map(|s| {
             std::fs::read_to_string(ds.join(format!("splits/{s}.txt")))
