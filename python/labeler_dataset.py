@@ -1,4 +1,5 @@
-"""PyTorch `Dataset` over a labeler dataset (`out/<dataset>/dataset.parquet`).
+"""PyTorch `Dataset` over a labeler dataset (`out/<dataset>/dataset.parquet`, or the
+partitioned layout's `out/<dataset>/dataset/part-*.parquet`).
 
 One item per labelled scan: the chosen channels as a float32 array (C, H, W), plus the soft
 label P(road) and the ignore mask as (H, W) arrays, read from the Parquet file memory-mapped
@@ -19,6 +20,7 @@ import os
 from typing import Optional, Sequence
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 try:  # torch is optional
@@ -60,7 +62,8 @@ META = (
 class LabelerDataset(_Base):
     """Scans of `dataset.parquet` (a dataset folder or the file itself).
 
-    split: "train", "val" or None (all scans), from the file's `split` column.
+    split: "train", "val", "buffer" (left out of both by the split's buffer) or None (all
+    scans), from the file's `split` column.
     channels: input channels by name (any of `CHANNELS`), stacked in that order.
     transform: optional callable applied to (x, p_road, ignore) before returning.
     """
@@ -73,33 +76,45 @@ class LabelerDataset(_Base):
         transform=None,
     ):
         path = os.fspath(path)
+        files = [path]
         if os.path.isdir(path):
-            path = os.path.join(path, "dataset.parquet")
+            single = os.path.join(path, "dataset.parquet")
+            parts = os.path.join(path, "dataset")
+            if os.path.isdir(parts) and not os.path.exists(single):
+                # The partitioned layout: one file per recording.
+                files = sorted(
+                    os.path.join(parts, f) for f in os.listdir(parts) if f.endswith(".parquet")
+                )
+            else:
+                files = [single]
         unknown = [c for c in channels if c not in CHANNELS]
         if unknown:
             raise ValueError(f"unknown channel(s) {unknown}; expected some of {list(CHANNELS)}")
-        if split not in ("train", "val", None):
-            raise ValueError(f"split must be 'train', 'val' or None, found {split!r}")
+        if split not in ("train", "val", "buffer", None):
+            raise ValueError(f"split must be 'train', 'val', 'buffer' or None, found {split!r}")
         self.path = path
         self.channels = list(channels)
         self.transform = transform
-        self._file = pq.ParquetFile(path, memory_map=True)
-        kv = self._file.metadata.metadata or {}  # the file's key-value metadata
+        self._files = [pq.ParquetFile(f, memory_map=True) for f in files]
+        if not self._files:
+            raise ValueError(f"{path}: no Parquet file")
+        kv = self._files[0].metadata.metadata or {}  # the file's key-value metadata
         try:
             self.rows = int(kv[b"labeler.rows"])
             self.cols = int(kv[b"labeler.cols"])
         except KeyError as e:
-            raise ValueError(f"{path}: not a labeler dataset (no {e.args[0].decode()} metadata)")
-        meta = self._file.read(columns=list(META))
+            raise ValueError(f"{files[0]}: not a labeler dataset (no {e.args[0].decode()} metadata)")
+        metas = [f.read(columns=list(META)) for f in self._files]
+        meta = pa.concat_tables(metas)
         self._meta = meta
-        # (row group, row within it) of every selected scan, in file order.
-        starts = np.cumsum(
-            [0] + [self._file.metadata.row_group(i).num_rows for i in range(self._file.num_row_groups)]
-        )
+        # (file, row group, row within it) of every selected scan, in file order.
+        where = []
+        for fi, f in enumerate(self._files):
+            for g in range(f.num_row_groups):
+                where.extend((fi, g, r) for r in range(f.metadata.row_group(g).num_rows))
         splits = np.asarray(meta["split"].to_pylist())
         rows = np.arange(len(splits)) if split is None else np.flatnonzero(splits == split)
-        group = np.searchsorted(starts, rows, side="right") - 1
-        self._index = list(zip(group.tolist(), (rows - starts[group]).tolist()))
+        self._index = [where[r] for r in rows.tolist()]
         self._rows = rows
         self._cached = (None, None)
 
@@ -111,10 +126,10 @@ class LabelerDataset(_Base):
         r = int(self._rows[i])
         return {c: self._meta[c][r].as_py() for c in META}
 
-    def _group(self, g: int):
-        if self._cached[0] != g:
+    def _group(self, fi: int, g: int):
+        if self._cached[0] != (fi, g):
             cols = list(dict.fromkeys(self.channels + ["p_road", "ignore"]))
-            self._cached = (g, self._file.read_row_group(g, columns=cols))
+            self._cached = ((fi, g), self._files[fi].read_row_group(g, columns=cols))
         return self._cached[1]
 
     def _plane(self, table, name: str, row: int) -> np.ndarray:
@@ -126,8 +141,8 @@ class LabelerDataset(_Base):
             i += len(self)
         if not 0 <= i < len(self):
             raise IndexError(f"scan {i} out of range for {len(self)} scans")
-        g, row = self._index[i]
-        t = self._group(g)
+        fi, g, row = self._index[i]
+        t = self._group(fi, g)
         x = np.stack([self._plane(t, c, row) for c in self.channels])
         p_road = self._plane(t, "p_road", row)
         ignore = self._plane(t, "ignore", row)

@@ -23,7 +23,8 @@ def main(ds: str) -> None:
         got = [d.meta(i)["name"] for i in range(len(d))]
         assert sorted(got) == sorted(want), (split, got, want)
         parts[split] = d
-    assert len(parts["train"]) + len(parts["val"]) == manifest["scans"]
+    buffered = manifest["split"].get("buffer_scans", 0)
+    assert len(parts["train"]) + len(parts["val"]) + buffered == manifest["scans"]
     everything = LabelerDataset(ds, split=None, channels=channels)
     assert len(everything) == manifest["scans"]
     checked = 0

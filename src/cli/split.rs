@@ -73,14 +73,16 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     if let Some(obj) = config.as_object_mut() {
         obj.insert("split".into(), serde_json::to_value(&split)?);
     }
+    let writers = serde_json::from_value::<crate::config::Config>(config.clone())
+        .map(|c| c.writers)
+        .unwrap_or_default();
     let m = manifest::finalize(
         dir,
         &states,
         FinalizeInputs {
             split: &split,
-            parquet: serde_json::from_value::<crate::config::Config>(config.clone())
-                .map(|c| c.writers.parquet())
-                .unwrap_or_default(),
+            parquet: writers.parquet(),
+            parquet_layout: writers.parquet_layout,
             config,
             layout: old.image.clone(),
             maps: old.maps.clone(),

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::split::{self, Side, SplitConfig};
 use super::stats::{ChannelStat, ChannelSums};
+use super::writers_config::ParquetLayout;
 use super::store::RecordingState;
 
 /// Name of the labelled range image of a scan, relative to the dataset folder.
@@ -134,7 +135,12 @@ pub struct FinalizeInputs<'a> {
     pub durability: super::Durability,
     /// A sharded run's partial dataset.
     pub shard: Option<ShardSummary>,
+    /// One Parquet file or one per recording.
+    pub parquet_layout: ParquetLayout,
 }
+
+/// The folder of the partitioned layout's Parquet files.
+pub const PARTS_DIR: &str = "dataset";
 
 /// A dataset-level file that could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -208,28 +214,53 @@ pub fn finalize(
     }
     let train_stats = sums.stats(&inputs.layout.channels);
 
-    // Parquet, streamed from the per-scan images.
-    let parquet_path = dir.join("dataset.parquet");
-    if scans.is_empty() {
-        // No row to write (every recording was skipped): no Parquet file rather than one of
-        // unknown image shape.
-        let _ = std::fs::remove_file(&parquet_path);
-    } else {
-        write_parquet(
-            dir,
-            &parquet_path,
-            &scans,
-            &sides,
-            &inputs.layout,
-            super::parquet::ParquetOptions {
-                durability: d,
-                ..inputs.parquet
-            },
-        )
-        .map_err(|source| ManifestError::Parquet {
-            path: parquet_path.clone(),
-            source,
-        })?;
+    // Parquet, streamed from the per-scan images: one file, or one per recording.
+    let single = dir.join("dataset.parquet");
+    let parts_dir = dir.join(PARTS_DIR);
+    let options = super::parquet::ParquetOptions {
+        durability: d,
+        ..inputs.parquet
+    };
+    let write = |rel: &str, scans: &[&super::store::ScanMeta], sides: &[Side]| {
+        let path = dir.join(rel);
+        write_parquet(dir, &path, scans, sides, &inputs.layout, options)
+            .map_err(|source| ManifestError::Parquet { path, source })
+    };
+    let mut parquet_files: Vec<String> = Vec::new();
+    match inputs.parquet_layout {
+        ParquetLayout::Single => {
+            // No row to write (every recording was skipped): no Parquet file rather than one
+            // of unknown image shape.
+            if !scans.is_empty() {
+                write("dataset.parquet", &scans, &sides)?;
+                parquet_files.push("dataset.parquet".into());
+            } else {
+                let _ = std::fs::remove_file(&single);
+            }
+            let _ = std::fs::remove_dir_all(&parts_dir);
+        }
+        ParquetLayout::Partitioned => {
+            std::fs::create_dir_all(&parts_dir).map_err(wio(&parts_dir))?;
+            let mut at = 0;
+            for st in states {
+                let n = st.scans.len();
+                if n == 0 {
+                    continue;
+                }
+                let rel = format!("{PARTS_DIR}/part-{:05}.parquet", parquet_files.len());
+                write(&rel, &scans[at..at + n], &sides[at..at + n])?;
+                at += n;
+                parquet_files.push(rel);
+            }
+            // Parts of an earlier layout or of more recordings go once the new ones exist.
+            let _ = std::fs::remove_file(&single);
+            for e in std::fs::read_dir(&parts_dir).map_err(wio(&parts_dir))?.flatten() {
+                let rel = format!("{PARTS_DIR}/{}", e.file_name().to_string_lossy());
+                if !parquet_files.contains(&rel) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
     }
 
     let kitti_files = write_kitti_sequence(dir, &scans, d).map_err(ManifestError::Kitti)?;
@@ -307,13 +338,13 @@ pub fn finalize(
             min_train_val_distance_m: min_d,
         },
         train_stats,
-        files: [
-            "dataset.parquet".to_string(),
+        files: parquet_files
+            .into_iter()
+            .chain([
             "splits/train.txt".into(),
             "splits/val.txt".into(),
             "splits/buffer.txt".into(),
-        ]
-        .into_iter()
+        ])
         .chain(kitti_files)
         .collect(),
         shard: inputs.shard,

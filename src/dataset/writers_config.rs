@@ -19,6 +19,19 @@ pub struct WritersConfig {
     pub preview_row_scale: u32,
     /// Range shown white in the preview's range panel, metres. Default 80.
     pub preview_max_range_m: f32,
+    /// "single": one `dataset.parquet`; "partitioned": `dataset/part-NNNNN.parquet`, one file
+    /// per recording, a folder that `pyarrow.dataset`, `polars.scan_parquet` and Spark read
+    /// as one table. Default "single".
+    pub parquet_layout: ParquetLayout,
+}
+
+/// How the dataset's Parquet rows are laid out in files.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ParquetLayout {
+    #[default]
+    Single,
+    Partitioned,
 }
 
 impl Default for WritersConfig {
@@ -28,6 +41,7 @@ impl Default for WritersConfig {
             zstd_level: 1,
             preview_row_scale: 2,
             preview_max_range_m: 80.0,
+            parquet_layout: ParquetLayout::Single,
         }
     }
 }

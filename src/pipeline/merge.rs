@@ -399,6 +399,7 @@ pub fn merge_datasets(plan: &MergePlan) -> Result<MergeReport, MergeError> {
         FinalizeInputs {
             split: &config.split,
             parquet: config.writers.parquet(),
+            parquet_layout: config.writers.parquet_layout,
             config: first.manifest.config.clone(),
             layout,
             maps,

@@ -348,6 +348,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
         FinalizeInputs {
             split: &cfg.split,
             parquet: cfg.writers.parquet(),
+            parquet_layout: cfg.writers.parquet_layout,
             config: serde_json::to_value(cfg).map_err(RunError::Settings)?,
             layout,
             maps: plan
