@@ -22,6 +22,7 @@ mod runspeed;
 
 mod dataset {
     mod concurrent;
+    mod fleet;
     mod foxglove;
     mod full_disk;
     mod pcd;

@@ -188,3 +188,33 @@ pub fn column_f64(b: &RecordBatch, name: &str) -> Vec<f64> {
         .values()
         .to_vec()
 }
+
+/// Every file under `dir` (relative path → bytes), without the lock/staging siblings.
+pub fn tree(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    fn walk(root: &Path, d: &Path, out: &mut std::collections::BTreeMap<String, Vec<u8>>) {
+        for e in std::fs::read_dir(d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().display().to_string();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// Differences between two dataset trees, by file (none when equal).
+pub fn diff(a: &std::collections::BTreeMap<String, Vec<u8>>, b: &std::collections::BTreeMap<String, Vec<u8>>) -> Vec<String> {
+    let mut d = Vec::new();
+    for k in a.keys().chain(b.keys()) {
+        if a.get(k) != b.get(k) && !d.contains(k) {
+            d.push(k.clone());
+        }
+    }
+    d
+}
+

@@ -3,30 +3,11 @@
 //! into time windows across shards; reruns of finished shards do nothing; a missing shard is
 //! named.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde_json::Value;
 
-use crate::common::{consistent_scans, labeler_in, ok_json, simulate};
-
-/// Every file under `dir` (relative path → bytes), without the lock/staging siblings.
-fn tree(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    fn walk(root: &Path, d: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
-        for e in std::fs::read_dir(d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else {
-                let rel = p.strip_prefix(root).unwrap().display().to_string();
-                out.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
-}
+use crate::common::{consistent_scans, diff, labeler_in, ok_json, simulate, tree};
 
 fn run(dir: &Path, name: &str, shard: Option<&str>) -> Value {
     let mut c = labeler_in(dir);
@@ -36,17 +17,6 @@ fn run(dir: &Path, name: &str, shard: Option<&str>) -> Value {
         c.args(["--shard", s]);
     }
     ok_json(&mut c)
-}
-
-/// Differences between two dataset trees, by file (none when equal).
-fn diff(a: &BTreeMap<String, Vec<u8>>, b: &BTreeMap<String, Vec<u8>>) -> Vec<String> {
-    let mut d = Vec::new();
-    for k in a.keys().chain(b.keys()) {
-        if a.get(k) != b.get(k) && !d.contains(k) {
-            d.push(k.clone());
-        }
-    }
-    d
 }
 
 #[test]
