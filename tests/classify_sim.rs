@@ -16,9 +16,10 @@ fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     let dir = tmp.path();
     simulate(dir, "7", "15s", &[]);
     // Previews and grids are not needed here; ./labeler.toml is the config a run picks up.
+    // The drive spans about 125 m: a 50 m split buffer would leave no training scan.
     std::fs::write(
         dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n",
+        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n\n[split]\nbuffer_m = 0.0\n",
     )
     .unwrap();
     let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "3m"]));

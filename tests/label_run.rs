@@ -122,6 +122,9 @@ fn run_rerun_split_grids_and_eval_on_a_simulated_roundabout() {
             "20m",
             "--seed",
             "4",
+            // 20 m tiles along a 220 m drive: a 50 m buffer would leave no training scan.
+            "--buffer",
+            "0",
         ])
         .output()
         .unwrap();

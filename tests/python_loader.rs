@@ -138,8 +138,12 @@ print(f"polars.scan_parquet: {p.height} rows as in dataset.parquet")
         env!("CARGO_MANIFEST_DIR"),
         "/python/test_labeler_dataset.py"
     );
-    let out = Command::new("python3").arg(script).arg(&parts).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).into_owned()
-        + &String::from_utf8_lossy(&out.stderr);
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(&parts)
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{text}");
 }

@@ -86,9 +86,10 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
         t_all.elapsed().as_secs_f64()
     );
 
+    // A short drive: a 50 m split buffer would leave no training scan.
     fs::write(
         dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n",
+        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n\n[split]\nbuffer_m = 0.0\n",
     )
     .unwrap();
     let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "2m"]));

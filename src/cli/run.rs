@@ -106,6 +106,8 @@ struct RunSummary<'a> {
     scans: usize,
     train_scans: usize,
     val_scans: usize,
+    /// Left out of both splits by the buffer.
+    buffer_scans: usize,
     skips: &'a BTreeMap<String, u64>,
     lost: u64,
     seconds: f64,
@@ -244,7 +246,10 @@ pub fn run(args: RunArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
 fn report(ctx: &Ctx, r: &RunReport, secs: f64) -> anyhow::Result<Outcome> {
     let m = &r.manifest;
     let s = RunSummary {
-        shard: m.shard.as_ref().map(|sh| format!("{}/{}", sh.index, sh.count)),
+        shard: m
+            .shard
+            .as_ref()
+            .map(|sh| format!("{}/{}", sh.index, sh.count)),
         dataset: r.dataset.display().to_string(),
         up_to_date: r.up_to_date,
         recordings: m.recordings.len(),
@@ -255,6 +260,7 @@ fn report(ctx: &Ctx, r: &RunReport, secs: f64) -> anyhow::Result<Outcome> {
         scans: m.scans,
         train_scans: m.split.train_scans,
         val_scans: m.split.val_scans,
+        buffer_scans: m.split.buffer_scans,
         skips: &m.skips,
         lost: m.lost,
         seconds: secs,
@@ -283,8 +289,16 @@ fn report(ctx: &Ctx, r: &RunReport, secs: f64) -> anyhow::Result<Outcome> {
             sh.plan.len()
         );
     }
+    let buffer = if s.buffer_scans > 0 {
+        format!(
+            ", {} within {} m of validation left out",
+            s.buffer_scans, m.split.buffer_m
+        )
+    } else {
+        String::new()
+    };
     println!(
-        "scans        {} labelled ({} train, {} val) from {} recording(s)",
+        "scans        {} labelled ({} train, {} val{buffer}) from {} recording(s)",
         s.scans, s.train_scans, s.val_scans, s.recordings
     );
     println!(

@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use super::split::{self, Side, SplitConfig};
 use super::stats::{ChannelStat, ChannelSums};
-use super::writers_config::ParquetLayout;
 use super::store::RecordingState;
+use super::writers_config::ParquetLayout;
 
 /// Name of the labelled range image of a scan, relative to the dataset folder.
 pub fn image_file(name: &str) -> String {
@@ -254,7 +254,10 @@ pub fn finalize(
             }
             // Parts of an earlier layout or of more recordings go once the new ones exist.
             let _ = std::fs::remove_file(&single);
-            for e in std::fs::read_dir(&parts_dir).map_err(wio(&parts_dir))?.flatten() {
+            for e in std::fs::read_dir(&parts_dir)
+                .map_err(wio(&parts_dir))?
+                .flatten()
+            {
                 let rel = format!("{PARTS_DIR}/{}", e.file_name().to_string_lossy());
                 if !parquet_files.contains(&rel) {
                     let _ = std::fs::remove_file(e.path());
@@ -312,6 +315,15 @@ pub fn finalize(
     }
     let count = |x: Side| sides.iter().filter(|s| **s == x).count();
     let (val_scans, buffer_scans) = (count(Side::Val), count(Side::Buffer));
+    if buffer_scans > 0 && count(Side::Train) == 0 {
+        log::warn!(
+            "the split's {} m buffer left out every training scan ({buffer_scans} scans within \
+             it of a validation scan): the drive is short for {} m tiles; lower [split] \
+             buffer_m (labeler split --buffer DIST) or tile_m",
+            inputs.split.buffer_m,
+            inputs.split.tile_m
+        );
+    }
     let manifest = Manifest {
         tool: "labeler".into(),
         tool_version: env!("CARGO_PKG_VERSION").into(),
@@ -341,12 +353,12 @@ pub fn finalize(
         files: parquet_files
             .into_iter()
             .chain([
-            "splits/train.txt".into(),
-            "splits/val.txt".into(),
-            "splits/buffer.txt".into(),
-        ])
-        .chain(kitti_files)
-        .collect(),
+                "splits/train.txt".into(),
+                "splits/val.txt".into(),
+                "splits/buffer.txt".into(),
+            ])
+            .chain(kitti_files)
+            .collect(),
         shard: inputs.shard,
     };
     let json = serde_json::to_vec_pretty(&manifest).map_err(ManifestError::Json)?;

@@ -196,7 +196,6 @@ mod tests {
             .collect()
     }
 
-    #[test]
     fn no_buffer() -> SplitConfig {
         SplitConfig {
             buffer_m: 0.0,
@@ -317,7 +316,10 @@ mod tests {
         assert_eq!(fast, brute);
         assert!(fast.unwrap() >= cfg.buffer_m);
         let plain_min = min_train_val_distance_m(&scans, &plain).unwrap();
-        assert!(plain_min < cfg.buffer_m, "without the buffer: {plain_min} m");
+        assert!(
+            plain_min < cfg.buffer_m,
+            "without the buffer: {plain_min} m"
+        );
     }
 
     #[test]

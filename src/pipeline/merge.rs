@@ -81,9 +81,17 @@ pub enum MergeError {
     #[error("incomplete: {}", missing.join("; "))]
     Incomplete { missing: Vec<String> },
     #[error("work unit {unit} is in two parts: {} and {}", a.display(), b.display())]
-    DuplicateUnit { unit: String, a: PathBuf, b: PathBuf },
+    DuplicateUnit {
+        unit: String,
+        a: PathBuf,
+        b: PathBuf,
+    },
     #[error("{file} is listed by {} and by {}", a.display(), b.display())]
-    FileClash { file: String, a: PathBuf, b: PathBuf },
+    FileClash {
+        file: String,
+        a: PathBuf,
+        b: PathBuf,
+    },
     #[error("{what} {}", path.display())]
     Io {
         what: &'static str,
@@ -130,12 +138,9 @@ fn read_part(dir: &Path, wait: bool) -> Result<Part, MergeError> {
     // A shared lock: a shard still running (or rerun) cannot change the part under the merge.
     let lock = DatasetLock::acquire(dir, Access::Read, wait, &|_| {})?;
     let manifest: Manifest = read_json(&dir.join("manifest.json"), "manifest.json")?;
-    let shard = manifest
-        .shard
-        .clone()
-        .ok_or_else(|| MergeError::NotAPart {
-            path: dir.to_path_buf(),
-        })?;
+    let shard = manifest.shard.clone().ok_or_else(|| MergeError::NotAPart {
+        path: dir.to_path_buf(),
+    })?;
     let states = manifest
         .recordings
         .iter()
@@ -180,8 +185,7 @@ fn check_parts(parts: &[Part]) -> Result<(), MergeError> {
                 p.shard.count.to_string(),
             ));
         }
-        if p.shard.settings != first.shard.settings || p.manifest.config != first.manifest.config
-        {
+        if p.shard.settings != first.shard.settings || p.manifest.config != first.manifest.config {
             return Err(mismatch(
                 "the settings hash",
                 first.shard.settings.clone(),

@@ -32,8 +32,8 @@ pub use self::label::{
     label_scan, labelled_channels, pose_enu_yaw, scan_speed, LabelSetup, LabelledRotation,
     ScanMotion, LABEL_CHANNELS,
 };
+pub use self::merge::{merge_datasets, MergeError, MergePlan, MergeReport};
 pub use self::run::{
     run_dataset, LabelError, NoProgress, RunError, RunPlan, RunProgress, RunReport, ShardRun,
 };
-pub use self::merge::{merge_datasets, MergeError, MergePlan, MergeReport};
 pub use self::selection::{Decision, SelectionOutcome, SelectionPlan};

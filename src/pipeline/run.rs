@@ -248,15 +248,11 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
             v.sort();
             v
         }
-        && plan
-            .recordings
-            .iter()
-            .zip(&keys)
-            .all(|(f, k)| {
-                store
-                    .current(&f.unit_id())
-                    .is_some_and(|s| &s.key == k && s.window == f.window)
-            });
+        && plan.recordings.iter().zip(&keys).all(|(f, k)| {
+            store
+                .current(&f.unit_id())
+                .is_some_and(|s| &s.key == k && s.window == f.window)
+        });
     if let Some(m) = previous.filter(|m| unchanged && same_split(m)) {
         return Ok(report(m, true, vec![], ids, vec![]));
     }

@@ -41,7 +41,11 @@ fn windows(first_ns: i64, last_ns: i64, count: u32) -> Vec<Window> {
                 index: k,
                 count,
                 from_ns: if k == 0 { i64::MIN } else { edge(k) },
-                to_ns: if k + 1 == count { i64::MAX } else { edge(k + 1) },
+                to_ns: if k + 1 == count {
+                    i64::MAX
+                } else {
+                    edge(k + 1)
+                },
             }
         })
         .collect()
@@ -143,7 +147,17 @@ mod tests {
         assert_eq!(w.len(), 3);
         assert_eq!(w[0].from_ns, i64::MIN);
         assert_eq!(w[2].to_ns, i64::MAX);
-        for t in [i64::MIN, 0, 999, 1_000, 3_999, 4_000, 9_999, 10_000, i64::MAX - 1] {
+        for t in [
+            i64::MIN,
+            0,
+            999,
+            1_000,
+            3_999,
+            4_000,
+            9_999,
+            10_000,
+            i64::MAX - 1,
+        ] {
             assert_eq!(w.iter().filter(|x| x.contains(t)).count(), 1, "t = {t}");
         }
         assert_eq!((w[0].to_ns, w[1].to_ns), (4_000, 7_000));

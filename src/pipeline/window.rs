@@ -62,12 +62,7 @@ impl ShardSpec {
     /// The partial dataset's name: `NAME-shard-02-of-12` (zero-padded so that names sort).
     pub fn dataset_name(&self, name: &str) -> String {
         let w = self.count.to_string().len();
-        format!(
-            "{name}-shard-{:0w$}-of-{}",
-            self.index,
-            self.count,
-            w = w
-        )
+        format!("{name}-shard-{:0w$}-of-{}", self.index, self.count, w = w)
     }
 }
 
@@ -105,4 +100,3 @@ pub fn unit_id(recording: &str, window: Option<&Window>) -> String {
         None => recording.to_string(),
     }
 }
-

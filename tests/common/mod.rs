@@ -208,7 +208,10 @@ pub fn tree(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
 }
 
 /// Differences between two dataset trees, by file (none when equal).
-pub fn diff(a: &std::collections::BTreeMap<String, Vec<u8>>, b: &std::collections::BTreeMap<String, Vec<u8>>) -> Vec<String> {
+pub fn diff(
+    a: &std::collections::BTreeMap<String, Vec<u8>>,
+    b: &std::collections::BTreeMap<String, Vec<u8>>,
+) -> Vec<String> {
     let mut d = Vec::new();
     for k in a.keys().chain(b.keys()) {
         if a.get(k) != b.get(k) && !d.contains(k) {
@@ -217,4 +220,3 @@ pub fn diff(a: &std::collections::BTreeMap<String, Vec<u8>>, b: &std::collection
     }
     d
 }
-

@@ -61,7 +61,11 @@ fn slurm_array_scripts_label_and_merge_like_one_run() {
         .env("NAME", "ds")
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let d = diff(&whole, &tree(&dir.join("out/ds")));
     assert!(d.is_empty(), "merged differs from the unsharded run: {d:?}");
     // Not an array task: a clear refusal.
@@ -119,7 +123,10 @@ fn ray_driver_labels_shards_retries_and_merges_like_one_run() {
         .unwrap()
         .port();
     let env = vec![
-        ("RAY_AUTH_TOKEN_PATH".to_string(), token.display().to_string()),
+        (
+            "RAY_AUTH_TOKEN_PATH".to_string(),
+            token.display().to_string(),
+        ),
         ("RAY_USAGE_STATS_ENABLED".to_string(), "0".to_string()),
     ];
     let head = RayHead {
@@ -169,12 +176,16 @@ fn ray_driver_labels_shards_retries_and_merges_like_one_run() {
         .envs(env.iter().cloned())
         .output()
         .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).into_owned()
-        + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{text}");
     assert!(dir.join("failed_once").exists(), "the failure was injected");
     let summary = crate::common::json_of(&out.stdout);
-    assert_eq!(summary["shards"].as_array().map(Vec::len), Some(3), "{summary}");
+    assert_eq!(
+        summary["shards"].as_array().map(Vec::len),
+        Some(3),
+        "{summary}"
+    );
     let d = diff(&whole, &tree(&dir.join("out/ds")));
     assert!(d.is_empty(), "merged differs from the unsharded run: {d:?}");
     drop(head);

@@ -11,7 +11,9 @@ use crate::common::{consistent_scans, diff, labeler_in, ok_json, simulate, tree}
 
 fn run(dir: &Path, name: &str, shard: Option<&str>) -> Value {
     let mut c = labeler_in(dir);
-    c.args(["--json", "run", "--every", "10m", "--out", "out", "--name", name]);
+    c.args([
+        "--json", "run", "--every", "10m", "--out", "out", "--name", name,
+    ]);
     c.args(["--window", "3s", "--threads", "2"]);
     if let Some(s) = shard {
         c.args(["--shard", s]);
@@ -63,7 +65,9 @@ fn merged_shards_equal_the_unsharded_run() {
             let plan = m["shard"]["plan"].as_array().unwrap();
             // 9 s in 3 s windows: each recording in 3 windows.
             assert_eq!(plan.len(), 6, "{plan:?}");
-            assert!(plan.iter().any(|u| u.as_str().unwrap().ends_with("~w003of003")));
+            assert!(plan
+                .iter()
+                .any(|u| u.as_str().unwrap().ends_with("~w003of003")));
             units += m["shard"]["units"].as_array().unwrap().len();
             parts.push(format!("out/{name}"));
         }
@@ -76,17 +80,28 @@ fn merged_shards_equal_the_unsharded_run() {
 
         let out = format!("merged{count}");
         let mut c = labeler_in(dir);
-        c.args(["--json", "merge"]).args(&parts).args(["--out", &format!("out/{out}")]);
+        c.args(["--json", "merge"])
+            .args(&parts)
+            .args(["--out", &format!("out/{out}")]);
         let m = ok_json(&mut c);
         assert_eq!(m["scans"].as_u64(), Some(n as u64), "{m}");
         let merged = tree(&dir.join("out").join(&out));
         let d = diff(&reference, &merged);
-        assert!(d.is_empty(), "N = {count}: files differ from the unsharded run: {d:?}");
+        assert!(
+            d.is_empty(),
+            "N = {count}: files differ from the unsharded run: {d:?}"
+        );
     }
 
     // A missing shard is named, and nothing is written.
     let out = labeler_in(dir)
-        .args(["merge", "out/ds-shard-1-of-3", "out/ds-shard-3-of-3", "--out", "out/bad"])
+        .args([
+            "merge",
+            "out/ds-shard-1-of-3",
+            "out/ds-shard-3-of-3",
+            "--out",
+            "out/bad",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
@@ -95,7 +110,13 @@ fn merged_shards_equal_the_unsharded_run() {
     assert!(!dir.join("out/bad").exists());
     // Parts of different runs do not merge.
     let out = labeler_in(dir)
-        .args(["merge", "out/ds-shard-1-of-2", "out/ds-shard-2-of-3", "--out", "out/bad"])
+        .args([
+            "merge",
+            "out/ds-shard-1-of-2",
+            "out/ds-shard-2-of-3",
+            "--out",
+            "out/bad",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
