@@ -1,7 +1,7 @@
 //! `labeler run --shard I/N` + `labeler merge` against an unsharded `labeler run` of the same
-//! inputs: the same scans, names, rows, splits, statistics and manifest, with a recording cut
-//! into time windows across shards; reruns of finished shards do nothing; a missing shard is
-//! named.
+//! inputs: the same scans, names, rows, splits, statistics, manifest and SemanticKITTI / LAS
+//! exports, file by file, with a recording cut into time windows across shards; reruns of
+//! finished shards do nothing; a missing shard is named.
 
 use std::path::Path;
 
@@ -14,7 +14,7 @@ fn run(dir: &Path, name: &str, shard: Option<&str>) -> Value {
     c.args([
         "--json", "run", "--every", "10m", "--out", "out", "--name", name,
     ]);
-    c.args(["--window", "3s", "--threads", "2"]);
+    c.args(["--window", "3s", "--threads", "2", "--export", "kitti,las"]);
     if let Some(s) = shard {
         c.args(["--shard", s]);
     }
