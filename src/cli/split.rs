@@ -83,6 +83,7 @@ pub fn run(args: SplitArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             split: &split,
             parquet: writers.parquet(),
             parquet_layout: writers.parquet_layout,
+            parquet_from: None,
             config,
             layout: old.image.clone(),
             maps: old.maps.clone(),

@@ -137,6 +137,9 @@ pub struct FinalizeInputs<'a> {
     pub shard: Option<ShardSummary>,
     /// One Parquet file or one per recording.
     pub parquet_layout: ParquetLayout,
+    /// With the single layout, append these files' row groups (a merge's parts) instead of
+    /// encoding the rows from the scans' images: rows in the parts' order, `split` rewritten.
+    pub parquet_from: Option<Vec<std::path::PathBuf>>,
 }
 
 /// The folder of the partitioned layout's Parquet files.
@@ -231,7 +234,34 @@ pub fn finalize(
         ParquetLayout::Single => {
             // No row to write (every recording was skipped): no Parquet file rather than one
             // of unknown image shape.
-            if !scans.is_empty() {
+            if let (Some(parts), false) = (&inputs.parquet_from, scans.is_empty()) {
+                let side: std::collections::HashMap<&str, &'static str> = scans
+                    .iter()
+                    .zip(&sides)
+                    .map(|(s, x)| (s.name.as_str(), x.as_str()))
+                    .collect();
+                let rows = super::parquet::append_row_groups(
+                    parts,
+                    &single,
+                    &|name| side.get(name).copied(),
+                    d,
+                )
+                .map_err(|e| ManifestError::Parquet {
+                    path: single.clone(),
+                    source: e.into(),
+                })?;
+                if rows != scans.len() as u64 {
+                    let _ = std::fs::remove_file(&single);
+                    return Err(ManifestError::Parquet {
+                        path: single.clone(),
+                        source: ParquetPartError::Io(io::Error::other(format!(
+                            "the parts hold {rows} rows for {} scans",
+                            scans.len()
+                        ))),
+                    });
+                }
+                parquet_files.push("dataset.parquet".into());
+            } else if !scans.is_empty() {
                 write("dataset.parquet", &scans, &sides)?;
                 parquet_files.push("dataset.parquet".into());
             } else {
@@ -315,7 +345,8 @@ pub fn finalize(
     }
     let count = |x: Side| sides.iter().filter(|s| **s == x).count();
     let (val_scans, buffer_scans) = (count(Side::Val), count(Side::Buffer));
-    if buffer_scans > 0 && count(Side::Train) == 0 {
+    // A shard's part is a slice of the run: its split says nothing about the merged one.
+    if buffer_scans > 0 && count(Side::Train) == 0 && inputs.shard.is_none() {
         log::warn!(
             "the split's {} m buffer left out every training scan ({buffer_scans} scans within \
              it of a validation scan): the drive is short for {} m tiles; lower [split] \

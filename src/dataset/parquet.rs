@@ -533,3 +533,174 @@ impl Drop for DatasetWriter {
         }
     }
 }
+
+/// Write `out` from the row groups of `inputs` (dataset Parquet files of one layout), in
+/// order, copying every column chunk as it is stored (no decoding, no recompression) except
+/// `split`, which is rewritten with `split_of(name)` for each row. Atomic, like the writer.
+/// Returns the rows written.
+pub fn append_row_groups(
+    inputs: &[PathBuf],
+    out: &Path,
+    split_of: &dyn Fn(&str) -> Option<&'static str>,
+    durability: super::Durability,
+) -> Result<u64, ParquetWriteError> {
+    use ::parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use ::parquet::arrow::ProjectionMask;
+    use ::parquet::data_type::{ByteArray, ByteArrayType};
+    use ::parquet::file::reader::{FileReader, SerializedFileReader};
+
+    let shown = |p: &Path| p.display().to_string();
+    let pe = |p: &Path| {
+        let path = shown(p);
+        move |e: ::parquet::errors::ParquetError| ParquetWriteError::Parquet {
+            path: path.clone(),
+            message: e.to_string(),
+        }
+    };
+    let open = |p: &Path| {
+        File::open(p).map_err(|source| ParquetWriteError::Io {
+            path: shown(p),
+            source,
+        })
+    };
+    let Some(first) = inputs.first() else {
+        return Ok(0);
+    };
+    let first_reader = SerializedFileReader::new(open(first)?).map_err(pe(first))?;
+    let meta = first_reader.metadata().file_metadata();
+    let descr = meta.schema_descr_ptr();
+    let split_col = (0..descr.num_columns())
+        .find(|&c| descr.column(c).path().string() == "split")
+        .ok_or_else(|| ParquetWriteError::Parquet {
+            path: shown(first),
+            message: "no split column".into(),
+        })?;
+    let name_col = (0..descr.num_columns())
+        .find(|&c| descr.column(c).path().string() == "name")
+        .ok_or_else(|| ParquetWriteError::Parquet {
+            path: shown(first),
+            message: "no name column".into(),
+        })?;
+    // The footer's key-value metadata (the Arrow schema, labeler.rows / cols) carries over.
+    let props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::default()))
+        .set_key_value_metadata(meta.key_value_metadata().cloned())
+        .build();
+    let tmp = temp_path(out);
+    let result = (|| -> Result<u64, ParquetWriteError> {
+        let file = File::create(&tmp).map_err(|source| ParquetWriteError::Io {
+            path: shown(&tmp),
+            source,
+        })?;
+        let mut w = SerializedFileWriter::new(
+            BufWriter::with_capacity(1 << 20, file),
+            descr.root_schema_ptr(),
+            Arc::new(props),
+        )
+        .map_err(pe(out))?;
+        let mut rows = 0u64;
+        for input in inputs {
+            let f = open(input)?;
+            let reader = SerializedFileReader::new(f.try_clone().map_err(|source| {
+                ParquetWriteError::Io {
+                    path: shown(input),
+                    source,
+                }
+            })?)
+            .map_err(pe(input))?;
+            if reader
+                .metadata()
+                .file_metadata()
+                .schema_descr()
+                .root_schema()
+                != descr.root_schema()
+            {
+                return Err(ParquetWriteError::Parquet {
+                    path: shown(input),
+                    message: format!("schema differs from {}'s", shown(first)),
+                });
+            }
+            for (g, rg) in reader.metadata().row_groups().iter().enumerate() {
+                // The names of the group's rows give their new split.
+                let builder =
+                    ParquetRecordBatchReaderBuilder::try_new(f.try_clone().map_err(|source| {
+                        ParquetWriteError::Io {
+                            path: shown(input),
+                            source,
+                        }
+                    })?)
+                    .map_err(pe(input))?;
+                let mask = ProjectionMask::leaves(builder.parquet_schema(), [name_col]);
+                let batches = builder
+                    .with_projection(mask)
+                    .with_row_groups(vec![g])
+                    .build()
+                    .map_err(pe(input))?;
+                let mut splits: Vec<ByteArray> = Vec::with_capacity(rg.num_rows() as usize);
+                for b in batches {
+                    let b = b.map_err(|e| ParquetWriteError::Parquet {
+                        path: shown(input),
+                        message: e.to_string(),
+                    })?;
+                    let names = b
+                        .column(0)
+                        .as_any()
+                        .downcast_ref::<StringArray>()
+                        .ok_or_else(|| ParquetWriteError::Parquet {
+                            path: shown(input),
+                            message: "name column is not utf8".into(),
+                        })?;
+                    for n in names.iter() {
+                        let n = n.unwrap_or_default();
+                        let side = split_of(n).ok_or_else(|| ParquetWriteError::Parquet {
+                            path: shown(input),
+                            message: format!("row {n:?} is no scan of the merged dataset"),
+                        })?;
+                        splits.push(ByteArray::from(side));
+                    }
+                }
+                let mut out_rg = w.next_row_group().map_err(pe(out))?;
+                for (c, col) in rg.columns().iter().enumerate() {
+                    if c == split_col {
+                        let mut cw = out_rg.next_column().map_err(pe(out))?.ok_or_else(|| {
+                            ParquetWriteError::Parquet {
+                                path: shown(out),
+                                message: "split column missing from the schema".into(),
+                            }
+                        })?;
+                        cw.typed::<ByteArrayType>()
+                            .write_batch(&splits, None, None)
+                            .map_err(pe(out))?;
+                        cw.close().map_err(pe(out))?;
+                    } else {
+                        let close = ColumnCloseResult {
+                            bytes_written: col.compressed_size() as u64,
+                            rows_written: rg.num_rows() as u64,
+                            metadata: col.clone(),
+                            bloom_filter: None,
+                            column_index: None,
+                            offset_index: None,
+                        };
+                        out_rg.append_column(&f, close).map_err(pe(input))?;
+                    }
+                }
+                out_rg.close().map_err(pe(out))?;
+                rows += rg.num_rows() as u64;
+            }
+        }
+        let mut buf = w.into_inner().map_err(pe(out))?;
+        let io = |source: std::io::Error| ParquetWriteError::Io {
+            path: shown(out),
+            source,
+        };
+        buf.flush().map_err(io)?;
+        let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
+        super::sync_file(&file, durability).map_err(io)?;
+        std::fs::rename(&tmp, out).map_err(io)?;
+        Ok(rows)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}

@@ -247,6 +247,31 @@ fn join_windows(mut windows: Vec<RecordingState>) -> RecordingState {
     whole
 }
 
+/// The parts' Parquet files in shard order (`dataset.parquet`, or the partitioned layout's
+/// parts in name order): their row groups are appended as they are stored.
+fn part_parquet_files(parts: &[Part]) -> Vec<PathBuf> {
+    let mut order: Vec<&Part> = parts.iter().collect();
+    order.sort_by_key(|p| p.shard.index);
+    let mut files = Vec::new();
+    for p in order {
+        let single = p.dir.join("dataset.parquet");
+        if single.is_file() {
+            files.push(single);
+            continue;
+        }
+        let mut split: Vec<PathBuf> = std::fs::read_dir(p.dir.join(manifest::PARTS_DIR))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|f| f.extension().is_some_and(|x| x == "parquet"))
+            .collect();
+        split.sort();
+        files.extend(split);
+    }
+    files
+}
+
 /// Merge `plan.parts` into `plan.out` (see the module's documentation).
 pub fn merge_datasets(plan: &MergePlan) -> Result<MergeReport, MergeError> {
     let out = &plan.out;
@@ -404,6 +429,7 @@ pub fn merge_datasets(plan: &MergePlan) -> Result<MergeReport, MergeError> {
             split: &config.split,
             parquet: config.writers.parquet(),
             parquet_layout: config.writers.parquet_layout,
+            parquet_from: Some(part_parquet_files(&parts)),
             config: first.manifest.config.clone(),
             layout,
             maps,

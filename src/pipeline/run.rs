@@ -345,6 +345,7 @@ pub fn run_dataset(plan: &RunPlan, progress: &dyn RunProgress) -> Result<RunRepo
             split: &cfg.split,
             parquet: cfg.writers.parquet(),
             parquet_layout: cfg.writers.parquet_layout,
+            parquet_from: None,
             config: serde_json::to_value(cfg).map_err(RunError::Settings)?,
             layout,
             maps: plan

@@ -220,3 +220,60 @@ pub fn diff(
     }
     d
 }
+
+/// Every row of a dataset Parquet file by scan name (each column's value as Arrow data), and
+/// the footer's key-value metadata: what two files hold, whatever their row order and groups.
+pub fn parquet_rows(
+    path: &Path,
+) -> (
+    std::collections::BTreeMap<String, Vec<arrow_array::ArrayRef>>,
+    Vec<(String, Option<String>)>,
+) {
+    use arrow_array::Array;
+    let f = std::fs::File::open(path).unwrap();
+    let b = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).unwrap();
+    let kv = b
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|v| v.iter().map(|k| (k.key.clone(), k.value.clone())).collect())
+        .unwrap_or_default();
+    let mut rows = std::collections::BTreeMap::new();
+    for batch in b.build().unwrap() {
+        let batch = batch.unwrap();
+        let names = batch
+            .column_by_name("name")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<arrow_array::StringArray>()
+            .unwrap()
+            .clone();
+        for r in 0..batch.num_rows() {
+            let cols = batch.columns().iter().map(|c| c.slice(r, 1)).collect();
+            rows.insert(names.value(r).to_string(), cols);
+        }
+    }
+    (rows, kv)
+}
+
+/// `merged` (a `labeler merge` output) holds what `whole` (an unsharded run) holds: every file
+/// byte for byte but `dataset.parquet`, whose rows (every column) and footer are the same, in
+/// the order of the merged parts' row groups.
+pub fn assert_merged_equals(whole: &Path, merged: &Path) {
+    let d = diff(&tree(whole), &tree(merged));
+    assert!(
+        d.is_empty() || d == ["dataset.parquet"],
+        "{} differs from {}: {d:?}",
+        merged.display(),
+        whole.display()
+    );
+    let (a, kv_a) = parquet_rows(&whole.join("dataset.parquet"));
+    let (b, kv_b) = parquet_rows(&merged.join("dataset.parquet"));
+    assert_eq!(kv_a, kv_b);
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, cols) in &a {
+        for (c, (x, y)) in cols.iter().zip(&b[name]).enumerate() {
+            assert_eq!(x.to_data(), y.to_data(), "{name}, column {c}");
+        }
+    }
+}

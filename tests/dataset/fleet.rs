@@ -1,24 +1,24 @@
 //! The engines a sharded run is meant for: the Slurm scripts' bodies run as array tasks (the
 //! array variables set as Slurm sets them), and the Ray driver against a local head node on
 //! 127.0.0.1 with one shard failing once (Ray retries it). Both merged datasets must equal an
-//! unsharded run's, file by file.
+//! unsharded run's (`common::assert_merged_equals`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::{diff, labeler_in, ok_json, simulate, tree};
+use crate::common::{assert_merged_equals, labeler_in, ok_json, simulate};
 
 const RUN_ARGS: [&str; 4] = ["--every", "5m", "--window", "2s"];
 
 /// A short drive and its unsharded dataset at out/whole.
-fn drive(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+fn drive(dir: &Path) -> PathBuf {
     simulate(dir, "4", "6s", &["--no-truth"]);
     ok_json(
         labeler_in(dir)
             .args(["--json", "run", "--out", "out", "--name", "whole"])
             .args(RUN_ARGS),
     );
-    tree(&dir.join("out/whole"))
+    dir.join("out/whole")
 }
 
 fn labeler_bin() -> PathBuf {
@@ -66,8 +66,7 @@ fn slurm_array_scripts_label_and_merge_like_one_run() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let d = diff(&whole, &tree(&dir.join("out/ds")));
-    assert!(d.is_empty(), "merged differs from the unsharded run: {d:?}");
+    assert_merged_equals(&whole, &dir.join("out/ds"));
     // Not an array task: a clear refusal.
     let out = Command::new("bash")
         .arg(scripts.join("label.sbatch"))
@@ -186,7 +185,6 @@ fn ray_driver_labels_shards_retries_and_merges_like_one_run() {
         Some(3),
         "{summary}"
     );
-    let d = diff(&whole, &tree(&dir.join("out/ds")));
-    assert!(d.is_empty(), "merged differs from the unsharded run: {d:?}");
+    assert_merged_equals(&whole, &dir.join("out/ds"));
     drop(head);
 }

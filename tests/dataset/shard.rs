@@ -1,13 +1,14 @@
 //! `labeler run --shard I/N` + `labeler merge` against an unsharded `labeler run` of the same
 //! inputs: the same scans, names, rows, splits, statistics, manifest and SemanticKITTI / LAS
-//! exports, file by file, with a recording cut into time windows across shards; reruns of
-//! finished shards do nothing; a missing shard is named.
+//! exports, file by file (`dataset.parquet`: the same rows, whose order follows the parts),
+//! with a recording cut into time windows across shards; reruns of finished shards do
+//! nothing; a missing shard is named.
 
 use std::path::Path;
 
 use serde_json::Value;
 
-use crate::common::{consistent_scans, diff, labeler_in, ok_json, simulate, tree};
+use crate::common::{assert_merged_equals, consistent_scans, labeler_in, ok_json, simulate};
 
 fn run(dir: &Path, name: &str, shard: Option<&str>) -> Value {
     let mut c = labeler_in(dir);
@@ -48,7 +49,19 @@ fn merged_shards_equal_the_unsharded_run() {
     let n = consistent_scans(&whole_dir);
     assert!(n >= 4, "{n} scans");
     assert_eq!(whole["scans"].as_u64(), Some(n as u64));
-    let reference = tree(&whole_dir);
+    // The default 50 m buffer: no validation scan within 50 m of a training scan.
+    let m: Value =
+        serde_json::from_slice(&std::fs::read(whole_dir.join("manifest.json")).unwrap()).unwrap();
+    let sp = &m["split"];
+    assert_eq!(sp["buffer_m"].as_f64(), Some(50.0));
+    let count = |k: &str| sp[k].as_u64().unwrap();
+    assert_eq!(
+        count("train_scans") + count("val_scans") + count("buffer_scans"),
+        n as u64
+    );
+    if let Some(d) = sp["min_train_val_distance_m"].as_f64() {
+        assert!(d >= 50.0, "{sp}");
+    }
 
     for count in [1u32, 2, 3] {
         let mut parts = Vec::new();
@@ -85,12 +98,7 @@ fn merged_shards_equal_the_unsharded_run() {
             .args(["--out", &format!("out/{out}")]);
         let m = ok_json(&mut c);
         assert_eq!(m["scans"].as_u64(), Some(n as u64), "{m}");
-        let merged = tree(&dir.join("out").join(&out));
-        let d = diff(&reference, &merged);
-        assert!(
-            d.is_empty(),
-            "N = {count}: files differ from the unsharded run: {d:?}"
-        );
+        assert_merged_equals(&whole_dir, &dir.join("out").join(&out));
     }
 
     // A missing shard is named, and nothing is written.
