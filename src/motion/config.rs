@@ -66,6 +66,12 @@ pub struct MotionConfig {
     /// DBC signal of the yaw rate, counter-clockwise positive (unit from the DBC: deg/s or
     /// rad/s). Default "YAW_RATE".
     pub can_yaw_rate_signal: String,
+    /// Unit of the speed signal when the DBC gives none or a wrong one ("km/h", "m/s",
+    /// "mph"). Default: none (the DBC's).
+    pub can_speed_unit: Option<String>,
+    /// Unit of the yaw-rate signal when the DBC gives none or a wrong one ("deg/s",
+    /// "rad/s"). Default: none (the DBC's).
+    pub can_yaw_rate_unit: Option<String>,
     /// Use `geometry_msgs/msg/TwistStamped` speed and yaw rate when there is no CAN topic or no
     /// DBC file. Default true.
     pub twist_fallback: bool,
@@ -93,6 +99,8 @@ impl Default for MotionConfig {
             can_speed_signal: "VEHICLE_SPEED".into(),
             can_yaw_rate_message: "YAW_RATE".into(),
             can_yaw_rate_signal: "YAW_RATE".into(),
+            can_speed_unit: None,
+            can_yaw_rate_unit: None,
             twist_fallback: true,
             vehicle: "sim".into(),
             base_frame: "base_link".into(),

@@ -52,6 +52,7 @@ pub(crate) fn find_signal(
     signal: &str,
     keys: (&'static str, &'static str),
     quantity: Quantity,
+    unit_override: Option<&str>,
 ) -> Result<CanSignal, MotionError> {
     let shown = path.display().to_string();
     let Some(msg) = dbc.messages.iter().find(|m| m.name == message) else {
@@ -83,17 +84,18 @@ pub(crate) fn find_signal(
             sig.start_bit, sig.size
         )));
     }
-    let unit = sig.unit.trim().to_ascii_lowercase();
+    // Many DBCs leave units empty ("" for Toyota's KINEMATICS.YAW_RATE): the config names it.
+    let unit = unit_override.unwrap_or(&sig.unit).trim().to_ascii_lowercase();
     let to_si = match (quantity, unit.as_str()) {
         (Quantity::Speed, "km/h" | "kph" | "kmh" | "km/hr") => 1.0 / 3.6,
         (Quantity::Speed, "m/s" | "mps") => 1.0,
         (Quantity::Speed, "mph") => 0.44704,
-        (Quantity::YawRate, "deg/s" | "°/s" | "degree/s" | "dps") => 1f64.to_radians(),
+        (Quantity::YawRate, "deg/s" | "deg/sec" | "°/s" | "degree/s" | "dps") => 1f64.to_radians(),
         (Quantity::YawRate, "rad/s" | "rps") => 1.0,
         _ => {
             return Err(bad(format!(
-                "unit {:?} is not a {} unit (expected {})",
-                sig.unit,
+                "unit {:?} is not a {} unit (expected {}; [motion] {} sets it)",
+                unit_override.unwrap_or(&sig.unit),
                 if quantity == Quantity::Speed {
                     "speed"
                 } else {
@@ -103,6 +105,11 @@ pub(crate) fn find_signal(
                     "km/h, m/s or mph"
                 } else {
                     "deg/s or rad/s"
+                },
+                if quantity == Quantity::Speed {
+                    "can_speed_unit"
+                } else {
+                    "can_yaw_rate_unit"
                 }
             )))
         }
@@ -227,18 +234,18 @@ mod tests {
         std::fs::write(&p, crate::sim::output::DBC).unwrap();
         let dbc = parse_dbc(&p).unwrap();
         let keys = ("a", "b");
-        let v = find_signal(&dbc, &p, "YAW_RATE", "VEHICLE_SPEED", keys, Quantity::Speed).unwrap();
-        let w = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::YawRate).unwrap();
+        let v = find_signal(&dbc, &p, "YAW_RATE", "VEHICLE_SPEED", keys, Quantity::Speed, None).unwrap();
+        let w = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::YawRate, None).unwrap();
         let frame = crate::sim::output::yaw_rate_frame(-0.3, 12.5);
         assert!((v.decode(&frame, 4).unwrap() - 12.5).abs() < 0.01 / 3.6);
         assert!((w.decode(&frame, 4).unwrap() + 0.3).abs() < 0.01f64.to_radians());
-        let e = find_signal(&dbc, &p, "YAW_RATE", "NOPE", keys, Quantity::Speed).unwrap_err();
+        let e = find_signal(&dbc, &p, "YAW_RATE", "NOPE", keys, Quantity::Speed, None).unwrap_err();
         let s = e.to_string();
         assert!(
             s.contains("s.dbc") && s.contains("NOPE") && s.contains("VEHICLE_SPEED"),
             "{s}"
         );
-        let e = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::Speed).unwrap_err();
+        let e = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::Speed, None).unwrap_err();
         assert!(e.to_string().contains("deg/s"), "{e}");
     }
 }

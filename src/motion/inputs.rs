@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use crate::recording::{CdrError, CdrReader, Recording};
 
 use super::config::{HeadingSource, MotionConfig, VehicleProfile};
+use super::candump::CanFrame as RawFrame;
 use super::dbc::{self, CanSignal, Quantity};
 use super::iso3::Iso3;
 use super::MotionError;
@@ -73,6 +74,8 @@ pub enum RateSource {
     Imu,
     Odometry,
     Twist,
+    /// NMEA speed over ground (drives recorded as files, without CAN).
+    Nmea,
     None,
 }
 
@@ -118,14 +121,6 @@ pub struct Inputs {
     pub dbc_path: Option<PathBuf>,
     /// Messages not used, by reason ("/gnss/fix: status -1 (no fix)" → count).
     pub skipped: BTreeMap<String, u64>,
-}
-
-struct RawFrame {
-    stamp_ns: i64,
-    id: u32,
-    extended: bool,
-    dlc: u8,
-    data: [u8; 8],
 }
 
 #[derive(Default)]
@@ -317,31 +312,9 @@ pub fn read_inputs(
         };
         match found {
             Some(p) => {
-                let db = dbc::parse_dbc(&p)?;
-                let sv = dbc::find_signal(
-                    &db,
-                    &p,
-                    &cfg.can_speed_message,
-                    &cfg.can_speed_signal,
-                    ("can_speed_message", "can_speed_signal"),
-                    Quantity::Speed,
-                )?;
-                let sw = dbc::find_signal(
-                    &db,
-                    &p,
-                    &cfg.can_yaw_rate_message,
-                    &cfg.can_yaw_rate_signal,
-                    ("can_yaw_rate_message", "can_yaw_rate_signal"),
-                    Quantity::YawRate,
-                )?;
-                decode_frames(
-                    &c.can,
-                    &sv,
-                    &sw,
-                    &mut speeds,
-                    &mut yaw_rates,
-                    &mut c.skipped,
-                );
+                let (v, w) = decode_can_rates(&c.can, &p, cfg, &mut c.skipped)?;
+                speeds = v;
+                yaw_rates = w;
                 speed_source = RateSource::Can;
                 yaw_rate_source = RateSource::Can;
                 dbc_path = Some(p);
@@ -432,6 +405,38 @@ pub fn read_inputs(
         dbc_path,
         skipped: c.skipped,
     })
+}
+
+/// Speeds and yaw rates of `frames` through the DBC at `dbc_path` with the `[motion]` CAN
+/// signals; frames too short for a signal are counted in `skipped`.
+pub(crate) fn decode_can_rates(
+    frames: &[RawFrame],
+    dbc_path: &Path,
+    cfg: &MotionConfig,
+    skipped: &mut BTreeMap<String, u64>,
+) -> Result<(Vec<Speed>, Vec<YawRate>), MotionError> {
+    let db = dbc::parse_dbc(dbc_path)?;
+    let sv = dbc::find_signal(
+        &db,
+        dbc_path,
+        &cfg.can_speed_message,
+        &cfg.can_speed_signal,
+        ("can_speed_message", "can_speed_signal"),
+        Quantity::Speed,
+        cfg.can_speed_unit.as_deref(),
+    )?;
+    let sw = dbc::find_signal(
+        &db,
+        dbc_path,
+        &cfg.can_yaw_rate_message,
+        &cfg.can_yaw_rate_signal,
+        ("can_yaw_rate_message", "can_yaw_rate_signal"),
+        Quantity::YawRate,
+        cfg.can_yaw_rate_unit.as_deref(),
+    )?;
+    let (mut speeds, mut rates) = (Vec::new(), Vec::new());
+    decode_frames(frames, &sv, &sw, &mut speeds, &mut rates, skipped);
+    Ok((speeds, rates))
 }
 
 /// Error text up to its first line, for use as a count key.

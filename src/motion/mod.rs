@@ -6,11 +6,14 @@
 //! lever arm) → [`Trajectory::pose_at`] / [`Trajectory::speed_at`] per scan → [`compensate`]
 //! and [`lidar_pose_in_map`].
 
+pub mod candump;
 mod compensate;
 mod config;
 mod dbc;
+mod file_inputs;
 mod inputs;
 mod iso3;
+pub mod nmea;
 mod trajectory;
 
 pub use compensate::{compensate, compensate_scan, lidar_pose_in_map};
@@ -18,10 +21,13 @@ pub use config::{
     default_vehicles, Compensation, HeadingSource, MotionConfig, VehicleProfile, Vehicles,
 };
 pub use dbc::CanSignal;
+pub use candump::{parse_candump, CanFrame, CandumpLog};
 pub use inputs::{
     read_inputs, Extrinsics, Fix, Heading, Inputs, RateSource, Speed, YawRate, TF_TYPE,
 };
+pub use file_inputs::read_file_inputs;
 pub use iso3::Iso3;
+pub use nmea::{parse_iso_date, NmeaError};
 pub use trajectory::{Trajectory, VehiclePose};
 
 /// Why motion inputs could not be read or used.
@@ -30,6 +36,13 @@ pub use trajectory::{Trajectory, VehiclePose};
 pub enum MotionError {
     #[error(transparent)]
     Recording(#[from] crate::recording::RecordingError),
+    #[error(transparent)]
+    Nmea(#[from] NmeaError),
+    #[error("cannot read {path}")]
+    ReadFile {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("cannot read DBC {path}")]
     DbcRead {
         path: String,

@@ -38,6 +38,12 @@ pub enum DriveError {
         #[source]
         source: Box<GeoError>,
     },
+    #[error("drive folder {path}")]
+    FileDrive {
+        path: PathBuf,
+        #[source]
+        source: Box<recording::file_drive::FileDriveError>,
+    },
     #[error("cannot open {path}")]
     Open {
         path: PathBuf,
@@ -51,7 +57,8 @@ pub enum DriveError {
         source: Box<MotionError>,
     },
     #[error(
-        "{path}: no usable GNSS fix (sensor_msgs/msg/NavSatFix): scans cannot be posed{skipped}"
+        "{path}: no usable GNSS fix (sensor_msgs/msg/NavSatFix, or NMEA GGA/RMC with GST): \
+         scans cannot be posed{skipped}"
     )]
     NoFix {
         path: PathBuf,
@@ -85,8 +92,9 @@ impl Found {
     }
 }
 
-/// Recordings in `dir`: .mcap and .db3 files and rosbag2 folders (metadata.yaml). A .db3
-/// inside a bag folder belongs to the folder. pcap captures carry no GNSS covariance and are
+/// Recordings in `dir`: .mcap and .db3 files, rosbag2 folders (metadata.yaml) and drive
+/// folders recorded without ROS (pcap + NMEA + candump, see [`recording::file_drive`]). A .db3
+/// inside a bag folder belongs to the folder. A pcap alone carries no GNSS covariance: it is
 /// reported (second list), not labelled.
 pub fn find_recordings(dir: &Path) -> Result<(Vec<Found>, Vec<String>), DriveError> {
     let mut found = Vec::new();
@@ -110,7 +118,7 @@ pub fn find_recordings(dir: &Path) -> Result<(Vec<Found>, Vec<String>), DriveErr
             .and_then(|e| e.to_str())
             .map(str::to_ascii_lowercase);
         if p.is_dir() {
-            if p.join("metadata.yaml").exists() {
+            if p.join("metadata.yaml").exists() || recording::file_drive::is_file_drive(&p) {
                 found.push(Found {
                     path: p.clone(),
                     id: name,
@@ -132,7 +140,8 @@ pub fn find_recordings(dir: &Path) -> Result<(Vec<Found>, Vec<String>), DriveErr
                 })
             }
             Some("pcap") | Some("pcapng") => ignored.push(format!(
-                "{}: pcap captures carry no GNSS covariance; not labelled",
+                "{}: a pcap alone carries no GNSS covariance; not labelled (put it in a drive \
+                 folder with its NMEA log)",
                 p.display()
             )),
             _ => {}
@@ -264,16 +273,31 @@ pub fn open_drive<'m>(
     maps: &'m [MapFile],
     cfg: &Config,
 ) -> Result<Drive<'m>, DriveError> {
-    let rec = recording::open_with(path, &cfg.recording).map_err(|source| DriveError::Open {
+    let open = |p: &Path| {
+        recording::open_with(p, &cfg.recording).map_err(|source| DriveError::Open {
+            path: p.to_path_buf(),
+            source: Box::new(source),
+        })
+    };
+    let in_inputs = |source| DriveError::Inputs {
         path: path.to_path_buf(),
         source: Box::new(source),
-    })?;
-    let inputs = motion::read_inputs(&rec, &cfg.motion, &cfg.vehicles, None).map_err(|source| {
-        DriveError::Inputs {
+    };
+    let (rec, inputs) = if recording::file_drive::is_file_drive(path) {
+        let fd = recording::file_drive::load(path).map_err(|source| DriveError::FileDrive {
             path: path.to_path_buf(),
             source: Box::new(source),
-        }
-    })?;
+        })?;
+        let rec = open(&fd.pcap)?;
+        let inputs = motion::read_file_inputs(&fd, &rec, &cfg.motion, &cfg.vehicles)
+            .map_err(in_inputs)?;
+        (rec, inputs)
+    } else {
+        let rec = open(path)?;
+        let inputs =
+            motion::read_inputs(&rec, &cfg.motion, &cfg.vehicles, None).map_err(in_inputs)?;
+        (rec, inputs)
+    };
     if inputs.fixes.is_empty() {
         let why: Vec<String> = inputs
             .skipped

@@ -26,6 +26,7 @@ pub mod cdr;
 mod config;
 mod db3;
 mod error;
+pub mod file_drive;
 mod mcap_file;
 mod messages;
 mod packets;
