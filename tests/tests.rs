@@ -8,6 +8,7 @@ mod common;
 mod classify_sim;
 mod cli;
 mod decode_real;
+mod drive_files;
 mod eval_grids;
 mod gnss_faults;
 mod ground_kitti;

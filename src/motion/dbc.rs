@@ -38,10 +38,52 @@ pub(crate) fn parse_dbc(path: &Path) -> Result<can_dbc::Dbc, MotionError> {
     })?;
     // DBC files are often cp1252; a lossy decode keeps the ASCII grammar intact.
     let text = String::from_utf8_lossy(&raw);
-    can_dbc::Dbc::try_from(text.as_ref()).map_err(|e| MotionError::DbcParse {
-        path: shown,
-        message: e.to_string(),
-    })
+    match can_dbc::Dbc::try_from(text.as_ref()) {
+        Ok(db) => Ok(db),
+        Err(full) => {
+            // Generated DBCs (opendbc's are concatenated parts) often hold a statement the
+            // grammar refuses (a `CM` without `_`, a second VERSION). Decoding needs only the
+            // messages and their signals: read those alone and say what was dropped.
+            let first = full.to_string();
+            let at = first
+                .lines()
+                .find_map(|l| l.trim().strip_prefix("--> "))
+                .unwrap_or("?")
+                .to_string();
+            let reduced = messages_only(&text);
+            match can_dbc::Dbc::try_from(reduced.as_str()) {
+                Ok(db) => {
+                    log::warn!(
+                        "DBC {shown}: not valid DBC at {at} (line:column); read its BO_ / SG_ \
+                         statements only (comments, attributes and value tables dropped)"
+                    );
+                    Ok(db)
+                }
+                Err(_) => Err(MotionError::DbcParse {
+                    path: shown,
+                    message: first,
+                }),
+            }
+        }
+    }
+}
+
+/// The `BO_` and `SG_` lines of a DBC under a minimal header.
+fn messages_only(text: &str) -> String {
+    let mut out = String::from("VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_:\n\n");
+    for l in text.lines() {
+        let t = l.trim();
+        if t.starts_with("BO_ ") {
+            out.push('\n');
+            out.push_str(t);
+            out.push('\n');
+        } else if t.starts_with("SG_ ") {
+            out.push(' ');
+            out.push_str(t);
+            out.push('\n');
+        }
+    }
+    out
 }
 
 /// Look a configured signal up; `keys` name the config keys of message and signal for errors.

@@ -409,7 +409,7 @@ pub fn read_inputs(
 
 /// Speeds and yaw rates of `frames` through the DBC at `dbc_path` with the `[motion]` CAN
 /// signals; frames too short for a signal are counted in `skipped`.
-pub(crate) fn decode_can_rates(
+pub fn decode_can_rates(
     frames: &[RawFrame],
     dbc_path: &Path,
     cfg: &MotionConfig,

@@ -23,7 +23,7 @@ pub use config::{
 pub use dbc::CanSignal;
 pub use candump::{parse_candump, CanFrame, CandumpLog};
 pub use inputs::{
-    read_inputs, Extrinsics, Fix, Heading, Inputs, RateSource, Speed, YawRate, TF_TYPE,
+    decode_can_rates, read_inputs, Extrinsics, Fix, Heading, Inputs, RateSource, Speed, YawRate, TF_TYPE,
 };
 pub use file_inputs::read_file_inputs;
 pub use iso3::Iso3;

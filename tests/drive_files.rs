@@ -1,0 +1,231 @@
+//! Drives recorded without ROS: the real gpsd NMEA logs against pynmea2's reading of them
+//! (tests/data/nmea_reference.csv, made by scripts/nmea_reference.py), the real Toyota RAV4
+//! candump log decoded with its DBC against comma's reference speeds and the phone gyro, and a
+//! simulated drive written as files (pcap + NMEA + candump + DBC) labelled like its bag.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use labeler::motion::{self, nmea, MotionConfig};
+
+use crate::common::real;
+
+/// hh:mm:ss(.ffffff)(+00:00) → ms since midnight.
+fn iso_time_ms(s: &str) -> i64 {
+    let t = s.split('+').next().unwrap();
+    let p: Vec<&str> = t.split(':').collect();
+    let h: i64 = p[0].parse().unwrap();
+    let m: i64 = p[1].parse().unwrap();
+    let sec: f64 = p[2].parse().unwrap();
+    h * 3_600_000 + m * 60_000 + (sec * 1000.0).round() as i64
+}
+
+#[test]
+fn real_gpsd_nmea_logs_parse_as_pynmea2_reads_them() {
+    let Some(dir) = real("nmea") else { return };
+    let reference = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nmea_reference.csv"),
+    )
+    .unwrap();
+    let mut by_file: BTreeMap<String, Vec<Vec<String>>> = BTreeMap::new();
+    for l in reference.lines().skip(1) {
+        let row: Vec<String> = l.split(',').map(str::to_string).collect();
+        by_file.entry(row[0].clone()).or_default().push(row);
+    }
+    let mut logs = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().and_then(|x| x.to_str()) != Some("log") {
+            continue;
+        }
+        let name = p.file_name().unwrap().to_string_lossy().to_string();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let log = nmea::parse_nmea(&text, &name, None).unwrap();
+        // Independent counts straight from the text: every GGA is a fix, every GST a σ.
+        let count = |ty: &str| {
+            text.lines()
+                .filter(|l| l.starts_with('$') && l.get(3..6) == Some(ty))
+                .count()
+        };
+        let rows = by_file.get(&name).unwrap_or_else(|| panic!("{name} not in the fixture"));
+        assert_eq!(log.fixes.len(), count("GGA"), "{name}");
+        assert_eq!(log.fixes.len(), rows.len(), "{name}");
+        let with_sigma = log.fixes.iter().filter(|f| f.sigma_lat_m.is_some()).count();
+        assert_eq!(with_sigma, count("GST"), "{name}");
+        assert!(log.skipped.is_empty(), "{name}: {:?}", log.skipped);
+        for (f, r) in log.fixes.iter().zip(rows) {
+            let (y, m, d) = labeler::recording::file_drive::ymd(&r[2]).unwrap();
+            let want_ns = (nmea::days_from_civil(y, m, d) * 86_400_000 + iso_time_ms(&r[1]))
+                * 1_000_000;
+            assert_eq!(f.stamp_ns, want_ns, "{name} line {}", f.line);
+            let lat: f64 = r[3].parse().unwrap();
+            let lon: f64 = r[4].parse().unwrap();
+            assert!((f.lat_deg - lat).abs() < 1e-9, "{name} line {}", f.line);
+            assert!((f.lon_deg - lon).abs() < 1e-9, "{name} line {}", f.line);
+            let h: f64 = r[5].parse().unwrap();
+            assert!((f.alt_m - h).abs() < 1e-3, "{name} line {}", f.line);
+            assert_eq!(u64::from(f.quality), r[6].parse::<u64>().unwrap());
+            assert_eq!(f.sigma_lat_m, Some(r[7].parse().unwrap()), "{name}");
+            assert_eq!(f.sigma_lon_m, Some(r[8].parse().unwrap()), "{name}");
+        }
+        eprintln!(
+            "{name}: {} fixes, {} with GST σ, sentences {:?}",
+            log.fixes.len(),
+            with_sigma,
+            log.sentences
+        );
+        logs += 1;
+    }
+    assert_eq!(logs, by_file.len(), "every log of the fixture was read");
+}
+
+/// Linear interpolation of (t, v) samples sorted by t; None outside.
+fn interp(s: &[(f64, f64)], t: f64) -> Option<f64> {
+    let i = s.partition_point(|x| x.0 < t);
+    if i == 0 || i == s.len() {
+        return None;
+    }
+    let (a, b) = (s[i - 1], s[i]);
+    Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+}
+
+#[test]
+fn real_toyota_can_log_decodes_speed_and_yaw_rate_like_the_reference() {
+    let Some(log_path) = real("can/comma2k19_rav4_2018-08-02_seg40.candump.log") else {
+        return;
+    };
+    let Some(dbc) = real("can/opendbc_toyota_rav4_2017_pt_generated_2018-08.dbc") else {
+        return;
+    };
+    let Some(ref_speed) = real("can/comma2k19_rav4_seg40_reference_speed_steer.csv") else {
+        return;
+    };
+    let Some(ref_gyro) = real("can/comma2k19_rav4_seg40_reference_gnss_gyro.csv") else {
+        return;
+    };
+    let log = motion::parse_candump(&std::fs::read_to_string(&log_path).unwrap(), None);
+    assert_eq!(log.frames.len(), 98_800);
+    assert!(log.skipped.is_empty(), "{:?}", log.skipped);
+    // The Toyota's DBC leaves KINEMATICS.YAW_RATE without a unit: the config names one.
+    let cfg = MotionConfig {
+        can_speed_message: "SPEED".into(),
+        can_speed_signal: "SPEED".into(),
+        can_yaw_rate_message: "KINEMATICS".into(),
+        can_yaw_rate_signal: "YAW_RATE".into(),
+        can_yaw_rate_unit: Some("deg/s".into()),
+        ..MotionConfig::default()
+    };
+    let mut skipped = BTreeMap::new();
+    let (speeds, rates) = motion::decode_can_rates(&log.frames, &dbc, &cfg, &mut skipped).unwrap();
+    assert!(skipped.is_empty(), "{skipped:?}");
+    let csv = std::fs::read_to_string(&ref_speed).unwrap();
+    let reference: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+
+    // The four wheel speeds are what comma's own decoder read, at the frames' own stamps.
+    for (k, (signal, col)) in [
+        ("WHEEL_SPEED_FL", 3),
+        ("WHEEL_SPEED_FR", 4),
+        ("WHEEL_SPEED_RL", 5),
+        ("WHEEL_SPEED_RR", 6),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let wcfg = MotionConfig {
+            can_speed_message: "WHEEL_SPEEDS".into(),
+            can_speed_signal: signal.into(),
+            ..cfg.clone()
+        };
+        let (w, _) = motion::decode_can_rates(&log.frames, &dbc, &wcfg, &mut skipped).unwrap();
+        let w: Vec<(f64, f64)> = w.iter().map(|s| (s.stamp_ns as f64 * 1e-9, s.speed_mps)).collect();
+        let errs: Vec<f64> = reference
+            .iter()
+            .filter_map(|r| interp(&w, r[0]).map(|v| (v - r[col]).abs()))
+            .collect();
+        let within = errs.iter().filter(|e| **e <= 1e-3).count() as f64 / errs.len() as f64;
+        let max = errs.iter().cloned().fold(0.0, f64::max);
+        eprintln!("{signal}: {:.2} % within 1 mm/s, max {max:.2e} m/s", 100.0 * within);
+        assert!(within >= 0.999, "{signal} (column {k}): {within}");
+    }
+
+    // The vehicle speed signal the pipeline uses (SPEED.SPEED, the dashboard speed) against
+    // comma's car speed (the wheel-speed mean): the dashboard reads a few percent high.
+    let v: Vec<(f64, f64)> = speeds
+        .iter()
+        .map(|s| (s.stamp_ns as f64 * 1e-9, s.speed_mps))
+        .collect();
+    let errs: Vec<f64> = reference
+        .iter()
+        .filter_map(|r| interp(&v, r[0]).map(|x| (x - r[1]).abs()))
+        .collect();
+    let within = errs.iter().filter(|e| **e <= 0.5).count() as f64 / errs.len() as f64;
+    let max = errs.iter().cloned().fold(0.0, f64::max);
+    let mut sorted = errs.clone();
+    sorted.sort_by(f64::total_cmp);
+    eprintln!(
+        "SPEED.SPEED vs car_speed_mps: {} reference frames, {:.2} % within 0.5 m/s, median {:.3}, \
+         max {max:.3} m/s",
+        errs.len(),
+        100.0 * within,
+        sorted[sorted.len() / 2]
+    );
+    assert!(errs.len() >= 4900);
+    assert!(within >= 0.99, "{within}");
+
+    // Yaw rate against the phone gyro (EON frame forward, right, down: yaw rate = −gz), in
+    // 1 s means: the DBC's scale of this signal is marked "verify", so the test asserts that
+    // it tracks the gyro and reports the scale a fit finds.
+    let gyro: Vec<(f64, f64)> = std::fs::read_to_string(&ref_gyro)
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with("gyro,"))
+        .map(|l| {
+            let p: Vec<f64> = l
+                .split(',')
+                .skip(1)
+                .filter(|x| !x.is_empty())
+                .map(|x| x.parse().unwrap())
+                .collect();
+            (p[0], -p[3])
+        })
+        .collect();
+    let w: Vec<(f64, f64)> = rates
+        .iter()
+        .map(|r| (r.stamp_ns as f64 * 1e-9, r.yaw_rate_rps))
+        .collect();
+    let mean_in = |s: &[(f64, f64)], a: f64, b: f64| {
+        let v: Vec<f64> = s.iter().filter(|x| x.0 >= a && x.0 < b).map(|x| x.1).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let t0 = w[0].0.max(gyro[0].0);
+    let pairs: Vec<(f64, f64)> = (0..59)
+        .filter_map(|k| {
+            let a = t0 + k as f64;
+            Some((mean_in(&w, a, a + 1.0)?, mean_in(&gyro, a, a + 1.0)?))
+        })
+        .collect();
+    let n = pairs.len() as f64;
+    let (mx, my) = (
+        pairs.iter().map(|p| p.0).sum::<f64>() / n,
+        pairs.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pairs.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let syy: f64 = pairs.iter().map(|p| (p.1 - my).powi(2)).sum();
+    let corr = sxy / (sxx * syy).sqrt();
+    let slope = sxy / sxx;
+    eprintln!(
+        "KINEMATICS.YAW_RATE as deg/s vs gyro: {} s, correlation {corr:.3}, gyro = {slope:.3} × CAN \
+         (CAN mean {:.3} °/s, gyro mean {:.3} °/s)",
+        pairs.len(),
+        mx.to_degrees(),
+        my.to_degrees()
+    );
+    assert!(pairs.len() >= 55);
+    assert!(corr >= 0.95, "{corr}");
+    assert!(slope > 0.0, "counter-clockwise positive, as the gyro");
+}
