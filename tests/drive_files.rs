@@ -6,9 +6,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use labeler::config::Config;
 use labeler::motion::{self, nmea, MotionConfig};
+use labeler::pipeline::{self, RunPlan, RunReport};
 
-use crate::common::real;
+use crate::common::{real, simulate};
 
 /// hh:mm:ss(.ffffff)(+00:00) → ms since midnight.
 fn iso_time_ms(s: &str) -> i64 {
@@ -228,4 +230,118 @@ fn real_toyota_can_log_decodes_speed_and_yaw_rate_like_the_reference() {
     assert!(pairs.len() >= 55);
     assert!(corr >= 0.95, "{corr}");
     assert!(slope > 0.0, "counter-clockwise positive, as the gyro");
+}
+
+/// Label every recording of `recordings` with the maps of `maps` into `out/dataset`.
+fn label_folder(recordings: &Path, maps: &Path, out: &Path, cfg: &Config) -> RunReport {
+    let (found, ignored) = pipeline::find_recordings(recordings).unwrap();
+    assert_eq!(found.len(), 1, "one drive = one recording: {found:?} {ignored:?}");
+    let plan = RunPlan {
+        recordings: found,
+        ignored,
+        maps: pipeline::load_maps(maps, None, cfg).unwrap(),
+        out_dir: out.to_path_buf(),
+        name: "dataset".into(),
+        config: cfg.clone(),
+        exports: vec![],
+        force: false,
+        threads: 2,
+        wait: false,
+        shard: None,
+    };
+    let r = pipeline::run_dataset(&plan, &pipeline::NoProgress).unwrap();
+    assert!(r.failed.is_empty(), "{:?}", r.failed);
+    r
+}
+
+/// (stamp, image) of every scan of a committed dataset's one recording.
+fn scans_of(ds: &Path) -> Vec<(i64, serde_json::Value, Vec<f32>)> {
+    let state = std::fs::read_dir(ds.join("state")).unwrap().next().unwrap().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(state.path()).unwrap()).unwrap();
+    v["scans"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            let name = s["name"].as_str().unwrap();
+            let (shape, data) =
+                labeler::dataset::npy::read_npy_f32(&ds.join(format!("scans/{name}.npy"))).unwrap();
+            assert_eq!(shape[2], 12);
+            (s["stamp_ns"].as_i64().unwrap(), s.clone(), data)
+        })
+        .collect()
+}
+
+/// Largest |ΔP(road)| between two datasets' scans, after checking that they have the same
+/// scans (stamps), the same points, ground and ignore flags.
+fn compare(a: &Path, b: &Path) -> f64 {
+    let (sa, sb) = (scans_of(a), scans_of(b));
+    assert_eq!(sa.len(), sb.len());
+    assert!(sa.len() >= 3, "{} scans", sa.len());
+    let mut max_dp = 0f64;
+    for ((ta, ma, ia), (tb, mb, ib)) in sa.iter().zip(&sb) {
+        assert_eq!(ta, tb, "same scan stamps");
+        for k in ["points", "ground_points", "ignored_points"] {
+            assert_eq!(ma[k], mb[k], "{k} of scan {ta}");
+        }
+        for (px, (x, y)) in ia.chunks(12).zip(ib.chunks(12)).enumerate() {
+            // Decoder channels and the ground / ignore flags are identical; P(road) moves with
+            // the pose by the NMEA's printed precision.
+            assert_eq!(x[..9], y[..9], "pixel {px} of scan {ta}");
+            assert_eq!(x[10..], y[10..], "pixel {px} of scan {ta}");
+            if x[9].is_finite() {
+                max_dp = max_dp.max(f64::from((x[9] - y[9]).abs()));
+            }
+        }
+    }
+    max_dp
+}
+
+/// The NMEA's precision moves a point by at most Δd ≈ r·Δψ + Δp: heading and course printed
+/// to 0.001° (half a step, 8.7e-6 rad, at the 120 m of the farthest labelled point ≈ 1.0 mm)
+/// plus latitude / longitude to 1e-7 minute (≈ 0.1 mm) and σ to 1 mm. P = Φ(d/σ_b) moves by
+/// at most φ(0)·Δd/σ_b + |∂P/∂σ_b|·Δσ_b ≤ 0.4 × 1.1 mm / 0.1 m + 0.24 × 0.5 mm / 0.1 m ≈ 0.0056
+/// (σ_b ≥ γ = 0.1 m).
+const P_ROAD_TOLERANCE: f64 = 0.006;
+
+#[test]
+fn simulated_drive_as_files_labels_like_its_bag() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    simulate(dir, "5", "1.5s", &["--no-truth"]);
+    let bag = dir.join("recordings/roundabout_s5.mcap");
+    let files = dir.join("files/roundabout_s5");
+    let written = labeler::sim::files::write_drive_files(&bag, &files, "roundabout_s5").unwrap();
+    assert!(written.data_packets > 2000 && written.fixes >= 15, "{written:?}");
+    assert_eq!(written.position_packets, written.fixes);
+    let mut cfg = Config::default();
+    cfg.select.every_m = 3.0;
+    cfg.dataset.previews = false;
+    cfg.dataset.grids = false;
+    cfg.dataset.birdseye = false;
+    let maps = dir.join("maps");
+    let from_bag = label_folder(&dir.join("recordings"), &maps, &dir.join("out_bag"), &cfg);
+    let from_files = label_folder(&dir.join("files"), &maps, &dir.join("out_files"), &cfg);
+    assert_eq!(from_files.manifest.lost, 0, "{:?}", from_files.manifest);
+    assert_eq!(from_bag.manifest.scans, from_files.manifest.scans);
+    let dp = compare(&dir.join("out_bag/dataset"), &dir.join("out_files/dataset"));
+    eprintln!(
+        "{} scans, same stamps and flags; max |ΔP(road)| bag vs files {dp:.5}",
+        from_files.manifest.scans
+    );
+    assert!(dp <= P_ROAD_TOLERANCE, "{dp}");
+
+    // The same drive with only the pcap's position packets for GNSS (GPRMC: no GST, no
+    // height, course over ground for the heading) and the simulator's σ configured.
+    let pp = dir.join("pcap_only/roundabout_s5");
+    std::fs::create_dir_all(&pp).unwrap();
+    for f in [&written.pcap, &written.candump, &written.dbc] {
+        std::fs::copy(f, pp.join(f.file_name().unwrap())).unwrap();
+    }
+    std::fs::write(pp.join("drive.toml"), "nmea = \"pcap\"\ngnss_sigma_m = 0.02\n").unwrap();
+    let from_pcap = label_folder(&dir.join("pcap_only"), &maps, &dir.join("out_pcap"), &cfg);
+    assert_eq!(from_pcap.manifest.scans, from_bag.manifest.scans);
+    let dp = compare(&dir.join("out_bag/dataset"), &dir.join("out_pcap/dataset"));
+    eprintln!("position packets only: max |ΔP(road)| {dp:.5}");
+    assert!(dp <= P_ROAD_TOLERANCE, "{dp}");
 }

@@ -9,8 +9,19 @@ use crate::dataset::write_atomic;
 use crate::error::Outcome;
 use crate::sim::{self, ReturnMode};
 
-/// Simulate a town and a drive. The Lanelet2 map goes to --maps, the bag (MCAP), its DBC and
-/// the truth files (Parquet) to --out, named TOWN_sSEED.*.
+/// How the simulated drive is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Layout {
+    /// A ROS 2 bag (MCAP) and its DBC.
+    Bag,
+    /// A drive folder as loggers without ROS write it: Velodyne pcap, NMEA log (GGA, RMC,
+    /// GST, HDT), candump -l log, DBC and drive.toml.
+    Files,
+}
+
+/// Simulate a town and a drive. The Lanelet2 map goes to --maps, the bag (MCAP) and its DBC
+/// (or with --layout files the drive folder TOWN_sSEED/) and the truth files (Parquet) to
+/// --out, named TOWN_sSEED.*.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Town to simulate (see --list).
@@ -44,6 +55,9 @@ pub struct SimulateArgs {
     /// benchmark drives; the per-scan truth is still written.
     #[arg(long)]
     pub no_truth: bool,
+    /// Write the drive as a bag, or as files (pcap + NMEA + candump + DBC in a folder).
+    #[arg(long, value_enum, default_value = "bag")]
+    pub layout: Layout,
 }
 
 pub(crate) fn parse_duration_s(s: &str) -> Result<f64, String> {
@@ -75,8 +89,11 @@ pub(crate) fn parse_duration_s(s: &str) -> Result<f64, String> {
 /// What one simulation wrote.
 pub struct SimFiles {
     pub map: PathBuf,
+    /// The bag, or with `--layout files` the drive folder.
     pub bag: PathBuf,
     pub dbc: PathBuf,
+    /// With `--layout files`: what the drive folder holds.
+    pub drive_files: Option<sim::files::DriveFiles>,
     /// None with `--no-truth`.
     pub truth_points: Option<PathBuf>,
     pub truth_scans: PathBuf,
@@ -91,6 +108,7 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         return Ok(Outcome::Ok);
     }
     let files = simulate_files(&args, ctx)?;
+    let drive_files = files.drive_files.clone();
     let (map_path, bag_path, dbc_path, points_path, scans_path, s) = (
         files.map,
         files.bag,
@@ -103,6 +121,12 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         let v = serde_json::json!({
             "town": args.town, "seed": args.seed, "map": map_path, "bag": bag_path, "dbc": dbc_path,
             "truth_points": points_path, "truth_scans": scans_path, "summary": s,
+            "drive_files": drive_files.as_ref().map(|d| serde_json::json!({
+                "pcap": d.pcap, "nmea": d.nmea, "candump": d.candump, "dbc": d.dbc,
+                "drive_toml": d.drive_toml, "data_packets": d.data_packets,
+                "position_packets": d.position_packets, "fixes": d.fixes,
+                "can_frames": d.can_frames,
+            })),
         });
         println!("{v}");
     } else {
@@ -111,7 +135,17 @@ pub fn run(args: SimulateArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
             args.town, args.seed, s.lap_s
         );
         println!("map         {}", map_path.display());
-        println!("bag         {}", bag_path.display());
+        match &drive_files {
+            Some(d) => println!(
+                "drive       {} (pcap {} data + {} position packets, nmea {} fixes, candump {} frames)",
+                bag_path.display(),
+                d.data_packets,
+                d.position_packets,
+                d.fixes,
+                d.can_frames
+            ),
+            None => println!("bag         {}", bag_path.display()),
+        }
         println!("dbc         {}", dbc_path.display());
         match &points_path {
             Some(p) => println!("truth       {} , {}", p.display(), scans_path.display()),
@@ -156,6 +190,7 @@ pub fn builtin_sample(ctx: &Ctx) -> anyhow::Result<PathBuf> {
         rpm: None,
         dual: false,
         no_truth: false,
+        layout: Layout::Bag,
     };
     let files = simulate_files(&args, ctx)?;
     Ok(files.bag)
@@ -194,13 +229,22 @@ pub fn simulate_files(args: &SimulateArgs, ctx: &Ctx) -> anyhow::Result<SimFiles
         sim::write_map(&world, &cfg, w).map_err(std::io::Error::other)
     })
     .with_context(|| format!("writing {}", map_path.display()))?;
+    let files = args.layout == Layout::Files;
     let dbc_path = args.out.join(format!("{stem}.dbc"));
-    write_atomic(&dbc_path, |w| {
-        std::io::Write::write_all(w, sim::output::DBC.as_bytes())
-    })
-    .with_context(|| format!("writing {}", dbc_path.display()))?;
+    if !files {
+        write_atomic(&dbc_path, |w| {
+            std::io::Write::write_all(w, sim::output::DBC.as_bytes())
+        })
+        .with_context(|| format!("writing {}", dbc_path.display()))?;
+    }
 
-    let bag_path = args.out.join(format!("{stem}.mcap"));
+    // The file layout is rewritten from a bag that is not kept: a hidden name, so that a
+    // run over --out never sees it.
+    let bag_path = if files {
+        args.out.join(format!(".{stem}.layout.mcap"))
+    } else {
+        args.out.join(format!("{stem}.mcap"))
+    };
     let points_path = args.out.join(format!("{stem}.truth_points.parquet"));
     let scans_path = args.out.join(format!("{stem}.truth_scans.parquet"));
     let total = (args.duration * cfg.rpm / 60.0).floor().max(1.0) as u64;
@@ -237,10 +281,20 @@ pub fn simulate_files(args: &SimulateArgs, ctx: &Ctx) -> anyhow::Result<SimFiles
     .with_context(|| format!("writing {}", bag_path.display()))?;
     bar.finish_and_clear();
     let s = summary.context("simulation produced no summary")?;
+    let (bag_path, dbc_path, drive_files) = if files {
+        let dir = args.out.join(&stem);
+        let written = sim::files::write_drive_files(&bag_path, &dir, &stem)
+            .with_context(|| format!("writing the drive folder {}", dir.display()))?;
+        fs::remove_file(&bag_path).with_context(|| format!("removing {}", bag_path.display()))?;
+        (dir, written.dbc.clone(), Some(written))
+    } else {
+        (bag_path, dbc_path, None)
+    };
     Ok(SimFiles {
         map: map_path,
         bag: bag_path,
         dbc: dbc_path,
+        drive_files,
         truth_points: (!args.no_truth).then_some(points_path),
         truth_scans: scans_path,
         summary: s,

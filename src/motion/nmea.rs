@@ -123,6 +123,19 @@ pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
     era * 146_097 + doe - 719_468
 }
 
+/// (year, month, day) of a day since the Unix epoch (Hinnant's `civil_from_days`).
+pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
 /// `YYYY-MM-DD` → days since the Unix epoch.
 pub fn parse_iso_date(s: &str) -> Option<i64> {
     crate::recording::file_drive::ymd(s).map(|(y, m, d)| days_from_civil(y, m, d))
@@ -593,6 +606,15 @@ $GPGGA,213122.000,4404.1296266,N,12118.8685655,W,2,08,1.2,1102.396,M,-20.300,M,,
         assert!(e.contains("gnss.nmea") && e.contains("nmea_date"), "{e}");
         let log = parse_nmea(&text, "gnss.nmea", parse_iso_date("2024-01-01")).unwrap();
         assert_eq!(log.fixes[0].stamp_ns, (1_704_067_200 + 12 * 3600) * 1_000_000_000);
+    }
+
+    #[test]
+    fn civil_dates_round_trip() {
+        for d in [-719_468, -1, 0, 19_723, 19_724, 60_000] {
+            let (y, m, dd) = civil_from_days(d);
+            assert_eq!(days_from_civil(y, m, dd), d);
+        }
+        assert_eq!(civil_from_days(19_723), (2024, 1, 1));
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! rotation, with [`gnss::GnssModel`] and CAN between scans → [`output`] writers.
 
 pub mod drive;
+pub mod files;
 pub mod gnss;
 pub mod lidar;
 pub mod msgs;
