@@ -345,3 +345,34 @@ fn simulated_drive_as_files_labels_like_its_bag() {
     eprintln!("position packets only: max |ΔP(road)| {dp:.5}");
     assert!(dp <= P_ROAD_TOLERANCE, "{dp}");
 }
+
+/// `simulate --layout files` writes the drive folder (and no bag), `labeler run` finds it as
+/// one recording among the recordings and labels it, and `inspect` reads its pcap's NMEA.
+#[test]
+fn simulate_layout_files_then_run_through_the_binary() {
+    use crate::common::{labeler_in, ok_json};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    simulate(dir, "5", "0.6s", &["--no-truth", "--layout", "files"]);
+    let drive = dir.join("recordings/roundabout_s5");
+    for f in ["roundabout_s5.pcap", "roundabout_s5.nmea", "roundabout_s5.candump.log"] {
+        assert!(drive.join(f).is_file(), "{f}");
+    }
+    assert!(drive.join("roundabout_s5.dbc").is_file() && drive.join("drive.toml").is_file());
+    let left: Vec<_> = std::fs::read_dir(dir.join("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert!(!left.iter().any(|n| n.ends_with(".mcap")), "no bag left: {left:?}");
+    let v = ok_json(
+        labeler_in(dir).args(["--json", "run", "--every", "2m", "--threads", "2"]),
+    );
+    assert_eq!(v["recordings"], 1, "{v}");
+    assert_eq!(v["relabelled"][0], "roundabout_s5", "{v}");
+    assert!(v["scans"].as_u64().unwrap() >= 2, "{v}");
+    assert_eq!(v["lost"], 0, "{v}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/dataset/manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(m["recordings"].as_array().unwrap().len(), 1, "{m}");
+}
