@@ -1,5 +1,7 @@
 //! PNG preview of a labelled range image: five panels stacked top to bottom, each
-//! `rows × row_scale` pixels tall and `cols` wide: range, intensity, P(road), ground, ignore.
+//! `rows × row_scale` pixels tall and `cols` wide: range, intensity, P(road), ground, ignore;
+//! each panel's channel name in a column on its left ([`LABEL_W`] pixels) and its colour bar
+//! with its scale (or its flag's swatch) in a column on its right ([`LEGEND_W`] pixels).
 
 use std::io::Write;
 use std::path::Path;
@@ -11,6 +13,13 @@ use super::{write_atomic_with, Durability};
 
 /// Panels, top to bottom.
 pub const PANELS: [&str; 5] = ["range_m", "intensity", "p_road", "ground", "ignore"];
+
+/// Width of the channel-name column left of the panels, pixels.
+pub const LABEL_W: usize = 80;
+/// Width of the colour-bar column right of the panels, pixels.
+pub const LEGEND_W: usize = 160;
+/// Background of the two side columns (distinct from the panels' black "no point").
+pub const SIDE_RGB: [u8; 3] = [40, 40, 40];
 
 /// Viridis at 0, 0.25, 0.5, 0.75, 1 (matplotlib's table); P(road) is interpolated linearly.
 pub const VIRIDIS: [[u8; 3]; 5] = [
@@ -180,11 +189,101 @@ pub fn render_preview(scan: &LabelledScan, opt: PreviewOptions) -> Result<RgbIma
             }
         }
     }
-    RgbImage::from_raw(width as u32, height as u32, raw).ok_or(PreviewError::TooLarge {
+    // Panels between the name column and the legend column.
+    let full_w = LABEL_W + width + LEGEND_W;
+    let mut out = vec![0u8; full_w * 3 * height];
+    let left = side_column(LABEL_W, panel_h, opt, true);
+    let right = side_column(LEGEND_W, panel_h, opt, false);
+    for y in 0..height {
+        let o = y * full_w * 3;
+        out[o..o + LABEL_W * 3].copy_from_slice(&left[y * LABEL_W * 3..][..LABEL_W * 3]);
+        out[o + LABEL_W * 3..o + (LABEL_W + width) * 3]
+            .copy_from_slice(&raw[y * row_bytes..][..row_bytes]);
+        out[o + (LABEL_W + width) * 3..o + full_w * 3]
+            .copy_from_slice(&right[y * LEGEND_W * 3..][..LEGEND_W * 3]);
+    }
+    RgbImage::from_raw(full_w as u32, height as u32, out).ok_or(PreviewError::TooLarge {
         index: scan.scan_index,
-        width,
+        width: full_w,
         height,
     })
+}
+
+/// One side column (`w` × 5 panels of `panel_h` pixels): the channel names (`names`), or each
+/// panel's colour bar with its scale. The same for every scan of a run: cheap next to the
+/// panels (two small buffers, a few glyphs).
+fn side_column(w: usize, panel_h: usize, opt: PreviewOptions, names: bool) -> Vec<u8> {
+    use plotters::prelude::*;
+    crate::evidential::metrics::register_font();
+    let h = PANELS.len() * panel_h;
+    let mut buf: Vec<u8> = SIDE_RGB.repeat(w * h);
+    let max_range = if opt.max_range_m > 0.0 {
+        opt.max_range_m
+    } else {
+        80.0
+    };
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w as u32, h as u32)).into_drawing_area();
+        let font_px = (panel_h as u32).clamp(6, 13);
+        let text = |s: &str, x: i32, y: i32| {
+            let _ = root.draw(&Text::new(
+                s.to_string(),
+                (x, y),
+                ("sans-serif", font_px).into_font().color(&WHITE),
+            ));
+        };
+        let rect = |x0: i32, y0: i32, x1: i32, y1: i32, rgb: [u8; 3]| {
+            let _ = root.draw(&Rectangle::new(
+                [(x0, y0), (x1, y1)],
+                RGBColor(rgb[0], rgb[1], rgb[2]).filled(),
+            ));
+        };
+        for (k, name) in PANELS.iter().enumerate() {
+            let top = (k * panel_h) as i32;
+            if names {
+                text(name, 6, top + (panel_h as i32 - font_px as i32) / 2);
+                continue;
+            }
+            // A horizontal bar 0 → max with its ends (and middle) labelled, or a swatch.
+            let (bx, bw, bh) = (6i32, 84i32, (panel_h as i32 / 4).clamp(2, 10));
+            let by = top + 3;
+            let ty = by + bh + 2;
+            let bar = |f: &dyn Fn(f32) -> [u8; 3]| {
+                for i in 0..bw {
+                    rect(bx + i, by, bx + i + 1, by + bh, f(i as f32 / (bw - 1) as f32));
+                }
+            };
+            match k {
+                0 => {
+                    bar(&grey);
+                    text("0", bx, ty);
+                    text(&format!("{max_range:.0} m"), bx + bw - 28, ty);
+                }
+                1 => {
+                    bar(&grey);
+                    text("0", bx, ty);
+                    text("255", bx + bw - 20, ty);
+                }
+                2 => {
+                    bar(&viridis);
+                    text("0", bx, ty);
+                    text("0.5", bx + bw / 2 - 8, ty);
+                    text("1", bx + bw - 6, ty);
+                    rect(bx + bw + 10, by, bx + bw + 10 + bh, by + bh, IGNORE_RGB);
+                    text("ignored", bx + bw + 14 + bh, by.max(top));
+                }
+                3 => {
+                    rect(bx, by, bx + bh, by + bh, [255; 3]);
+                    text("ground", bx + bh + 4, by.max(top));
+                }
+                _ => {
+                    rect(bx, by, bx + bh, by + bh, IGNORE_RGB);
+                    text("ignored", bx + bh + 4, by.max(top));
+                }
+            }
+        }
+    }
+    buf
 }
 
 /// Render and write the preview PNG atomically; returns (width, height).

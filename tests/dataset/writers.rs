@@ -13,7 +13,9 @@ use labeler::dataset::labelled::{LabelledPoint, LabelledScan, LABELLED_CHANNELS}
 use labeler::dataset::las::{self as dlas, write_las};
 use labeler::dataset::npy::{read_npy_f32, write_f32, NpyError};
 use labeler::dataset::parquet::{DatasetWriter, ParquetWriteError};
-use labeler::dataset::preview::{render_preview, viridis, write_preview, PreviewOptions};
+use labeler::dataset::preview::{
+    render_preview, viridis, write_preview, PreviewOptions, LABEL_W, LEGEND_W, SIDE_RGB,
+};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::{Compression, Encoding};
 
@@ -518,15 +520,18 @@ fn preview_png_decodes_to_the_panels() {
         row_scale: 2,
         max_range_m: 80.0,
     };
-    assert_eq!(write_preview(&path, &s, opt).unwrap(), (3, 20));
+    let w = (LABEL_W + 3 + LEGEND_W) as u32;
+    assert_eq!(write_preview(&path, &s, opt).unwrap(), (w, 20));
     let img =
         image::load_from_memory_with_format(&fs::read(&path).unwrap(), image::ImageFormat::Png)
             .unwrap()
             .to_rgb8();
-    assert_eq!(img.dimensions(), (3, 5 * 2 * 2));
+    assert_eq!(img.dimensions(), (w, 5 * 2 * 2));
     assert_eq!(img, render_preview(&s, opt).unwrap());
-    // Panel k, image row r occupies pixel rows 4k + 2r and 4k + 2r + 1.
+    // Panel k, image row r occupies pixel rows 4k + 2r and 4k + 2r + 1, column c pixel
+    // column LABEL_W + c (right of the channel names).
     let px = |k: u32, r: u32, c: u32| {
+        let c = c + LABEL_W as u32;
         let a = img.get_pixel(c, 4 * k + 2 * r).0;
         assert_eq!(a, img.get_pixel(c, 4 * k + 2 * r + 1).0, "row stretch");
         a
@@ -555,6 +560,46 @@ fn preview_png_decodes_to_the_panels() {
     let mut no_road = s.clone();
     no_road.channels[9] = "label".into();
     assert!(render_preview(&no_road, opt).is_err());
+}
+
+/// The channel names are written beside their panels and each panel has its colour bar: on a
+/// full-size scan the name column holds light (text) pixels in every panel's band, and the
+/// legend column holds the viridis ends (P(road) bar) and the grey ramp's ends (range bar).
+#[test]
+fn preview_names_its_channels_and_draws_their_colour_bars() {
+    let s = example_scan(32, 1800, 1);
+    let opt = PreviewOptions::default();
+    let img = render_preview(&s, opt).unwrap();
+    let panel_h = 32 * opt.row_scale;
+    assert_eq!(img.dimensions(), ((LABEL_W + 1800 + LEGEND_W) as u32, 5 * panel_h));
+    let light = |x0: u32, x1: u32, y0: u32, y1: u32| {
+        (x0..x1)
+            .flat_map(|x| (y0..y1).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&v| v > 150))
+            .count()
+    };
+    let has = |x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]| {
+        (x0..x1).any(|x| (y0..y1).any(|y| img.get_pixel(x, y).0 == rgb))
+    };
+    for k in 0..5 {
+        let (y0, y1) = (k * panel_h, (k + 1) * panel_h);
+        let text = light(0, LABEL_W as u32, y0, y1);
+        assert!(text >= 15, "panel {k}: {text} text pixels in the name column");
+        // The name column's background is the side colour, not the panels' black.
+        assert_eq!(img.get_pixel(LABEL_W as u32 - 1, y1 - 1).0, SIDE_RGB);
+    }
+    let lx = (LABEL_W + 1800) as u32;
+    let band = |k: u32| (k * panel_h, (k + 1) * panel_h);
+    let (a, b) = band(2);
+    assert!(has(lx, lx + LEGEND_W as u32, a, b, viridis(0.0)), "P(road) bar from 0");
+    assert!(has(lx, lx + LEGEND_W as u32, a, b, viridis(1.0)), "P(road) bar to 1");
+    let (a, b) = band(0);
+    assert!(has(lx, lx + LEGEND_W as u32, a, b, [0, 0, 0]), "range bar from black");
+    assert!(has(lx, lx + LEGEND_W as u32, a, b, [255; 3]), "range bar to white");
+    for k in 0..5 {
+        let (a, b) = band(k);
+        assert!(light(lx, lx + LEGEND_W as u32, a, b) >= 10, "legend of panel {k}");
+    }
 }
 
 #[test]
