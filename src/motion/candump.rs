@@ -206,4 +206,27 @@ mod tests {
             let _ = parse_candump(t, None);
         }
     }
+
+    proptest::proptest! {
+        #[test]
+        fn any_text_parses_without_panic(s in "\\PC{0,300}") {
+            let _ = parse_candump(&s, None);
+        }
+
+        #[test]
+        fn frames_round_trip(stamp_us in 0i64..4_000_000_000_000_000, id in 0u32..0x800,
+                             ext in proptest::bool::ANY, data in proptest::collection::vec(0u8..=255, 0..=8)) {
+            let mut d = [0u8; 8];
+            d[..data.len()].copy_from_slice(&data);
+            let f = CanFrame {
+                stamp_ns: stamp_us * 1000,
+                id: if ext { id << 10 | 0x155 } else { id },
+                extended: ext,
+                dlc: data.len() as u8,
+                data: d,
+            };
+            let back = parse_candump(&format_frame(&f, "vcan0"), None);
+            proptest::prop_assert_eq!(back.frames, vec![f]);
+        }
+    }
 }

@@ -235,3 +235,80 @@ pub fn read_file_inputs(
         skipped,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::nmea::sentence;
+    use crate::motion::{default_vehicles, MotionConfig};
+
+    /// A drive folder with an empty capture, two NMEA epochs, CAN frames and drive.toml offsets.
+    #[test]
+    fn offsets_move_each_source_onto_the_lidar_clock() {
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path();
+        // A classic pcap header without frames.
+        let mut pcap = 0xa1b2_c3d4u32.to_le_bytes().to_vec();
+        pcap.extend(2u16.to_le_bytes());
+        pcap.extend(4u16.to_le_bytes());
+        pcap.extend([0u8; 8]);
+        pcap.extend(65535u32.to_le_bytes());
+        pcap.extend(1u32.to_le_bytes());
+        std::fs::write(dir.join("lidar.pcap"), pcap).unwrap();
+        let nmea = [
+            sentence("GPGGA,120000.000,4842.0000000,N,00212.0000000,E,4,12,0.8,100.0,M,0.0,M,,"),
+            sentence("GPRMC,120000.000,A,4842.0000000,N,00212.0000000,E,19.438,90.0,020124,,,R"),
+            sentence("GPGST,120000.000,,,,,0.030,0.040,"),
+            sentence("GPHDT,90.000,T"),
+            sentence("GPGGA,120000.100,4842.0000100,N,00212.0000000,E,1,12,0.8,100.0,M,0.0,M,,"),
+            sentence("GPHDT,45.000,T"),
+        ]
+        .join("\n");
+        std::fs::write(dir.join("gnss.nmea"), nmea).unwrap();
+        let frame = crate::sim::output::yaw_rate_frame(0.1, 10.0);
+        let can = crate::motion::candump::format_frame(
+            &crate::motion::CanFrame {
+                stamp_ns: 1_704_196_800_000_000_000,
+                id: crate::sim::output::CAN_ID_YAW_RATE,
+                extended: false,
+                dlc: 4,
+                data: frame,
+            },
+            "can0",
+        );
+        std::fs::write(dir.join("can.log"), format!("{can}\n(1.0) can0 123##1AA\n")).unwrap();
+        std::fs::write(dir.join("sim.dbc"), crate::sim::output::DBC).unwrap();
+        std::fs::write(
+            dir.join("drive.toml"),
+            "nmea_offset_s = 0.5\ncan_offset_s = -1.25\n",
+        )
+        .unwrap();
+        let fd = crate::recording::file_drive::load(dir).unwrap();
+        let rec = crate::recording::open(&fd.pcap).unwrap();
+        let cfg = MotionConfig::default();
+        let inputs = read_file_inputs(&fd, &rec, &cfg, &default_vehicles()).unwrap();
+        // 2024-01-02 12:00:00 UTC + 0.5 s.
+        let t0 = 1_704_196_800_000_000_000i64;
+        assert_eq!(inputs.fixes.len(), 1, "the second epoch has no GST: {:?}", inputs.skipped);
+        let f = inputs.fixes[0];
+        assert_eq!(f.stamp_ns, t0 + 500_000_000);
+        assert_eq!((f.var_n_m2, f.var_e_m2), (0.03f64.powi(2), 0.04f64.powi(2)));
+        assert_eq!(f.status, 2);
+        assert_eq!(inputs.headings.len(), 2);
+        assert!(inputs.headings[0].yaw_rad.abs() < 1e-12, "HDT 90° is east");
+        assert!((inputs.headings[1].yaw_rad - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        assert_eq!(inputs.speed_source, RateSource::Can);
+        assert_eq!(inputs.speeds[0].stamp_ns, t0 - 1_250_000_000);
+        assert!((inputs.speeds[0].speed_mps - 10.0).abs() < 0.01);
+        assert!((inputs.yaw_rates[0].yaw_rate_rps - 0.1).abs() < 1e-3);
+        let keys: Vec<&String> = inputs.skipped.keys().collect();
+        assert!(
+            keys.iter().any(|k| k.contains("gnss.nmea: fix without GST σ")),
+            "{keys:?}"
+        );
+        assert!(
+            keys.iter().any(|k| k.contains("can.log: CAN FD frame") && k.contains("line 2")),
+            "{keys:?}"
+        );
+    }
+}

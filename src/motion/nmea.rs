@@ -637,4 +637,27 @@ $GPGGA,213122.000,4404.1296266,N,12118.8685655,W,2,08,1.2,1102.396,M,-20.300,M,,
         let log = parse_nmea(&bad, "t", Some(0)).unwrap();
         assert_eq!(log.skipped.get("GGA: bad time of day"), Some(&(1, 1)));
     }
+
+    proptest::proptest! {
+        #[test]
+        fn any_text_parses_without_panic(s in "\\PC{0,300}") {
+            let _ = parse_nmea(&s, "p", Some(0));
+        }
+
+        /// Checksummed sentences of the known types with arbitrary fields: never a panic,
+        /// and every fix has finite coordinates in range.
+        #[test]
+        fn checksummed_garbage_gives_sane_fixes(
+            lines in proptest::collection::vec(
+                ("(GP|GN)(GGA|RMC|GST|HDT|VTG|ZDA)", "[0-9.,NSEWAVT-]{0,70}"), 0..12)
+        ) {
+            let text: Vec<String> =
+                lines.iter().map(|(t, f)| sentence(&format!("{t},{f}"))).collect();
+            if let Ok(log) = parse_nmea(&text.join("\n"), "p", Some(0)) {
+                for f in log.fixes {
+                    proptest::prop_assert!(f.lat_deg.abs() <= 90.0 && f.lon_deg.abs() <= 180.0);
+                }
+            }
+        }
+    }
 }
