@@ -49,7 +49,9 @@ fn real_gpsd_nmea_logs_parse_as_pynmea2_reads_them() {
                 .filter(|l| l.starts_with('$') && l.get(3..6) == Some(ty))
                 .count()
         };
-        let rows = by_file.get(&name).unwrap_or_else(|| panic!("{name} not in the fixture"));
+        let rows = by_file
+            .get(&name)
+            .unwrap_or_else(|| panic!("{name} not in the fixture"));
         assert_eq!(log.fixes.len(), count("GGA"), "{name}");
         assert_eq!(log.fixes.len(), rows.len(), "{name}");
         let with_sigma = log.fixes.iter().filter(|f| f.sigma_lat_m.is_some()).count();
@@ -57,8 +59,8 @@ fn real_gpsd_nmea_logs_parse_as_pynmea2_reads_them() {
         assert!(log.skipped.is_empty(), "{name}: {:?}", log.skipped);
         for (f, r) in log.fixes.iter().zip(rows) {
             let (y, m, d) = labeler::recording::file_drive::ymd(&r[2]).unwrap();
-            let want_ns = (nmea::days_from_civil(y, m, d) * 86_400_000 + iso_time_ms(&r[1]))
-                * 1_000_000;
+            let want_ns =
+                (nmea::days_from_civil(y, m, d) * 86_400_000 + iso_time_ms(&r[1])) * 1_000_000;
             assert_eq!(f.stamp_ns, want_ns, "{name} line {}", f.line);
             let lat: f64 = r[3].parse().unwrap();
             let lon: f64 = r[4].parse().unwrap();
@@ -143,14 +145,20 @@ fn real_toyota_can_log_decodes_speed_and_yaw_rate_like_the_reference() {
             ..cfg.clone()
         };
         let (w, _) = motion::decode_can_rates(&log.frames, &dbc, &wcfg, &mut skipped).unwrap();
-        let w: Vec<(f64, f64)> = w.iter().map(|s| (s.stamp_ns as f64 * 1e-9, s.speed_mps)).collect();
+        let w: Vec<(f64, f64)> = w
+            .iter()
+            .map(|s| (s.stamp_ns as f64 * 1e-9, s.speed_mps))
+            .collect();
         let errs: Vec<f64> = reference
             .iter()
             .filter_map(|r| interp(&w, r[0]).map(|v| (v - r[col]).abs()))
             .collect();
         let within = errs.iter().filter(|e| **e <= 1e-3).count() as f64 / errs.len() as f64;
         let max = errs.iter().cloned().fold(0.0, f64::max);
-        eprintln!("{signal}: {:.2} % within 1 mm/s, max {max:.2e} m/s", 100.0 * within);
+        eprintln!(
+            "{signal}: {:.2} % within 1 mm/s, max {max:.2e} m/s",
+            100.0 * within
+        );
         assert!(within >= 0.999, "{signal} (column {k}): {within}");
     }
 
@@ -200,7 +208,11 @@ fn real_toyota_can_log_decodes_speed_and_yaw_rate_like_the_reference() {
         .map(|r| (r.stamp_ns as f64 * 1e-9, r.yaw_rate_rps))
         .collect();
     let mean_in = |s: &[(f64, f64)], a: f64, b: f64| {
-        let v: Vec<f64> = s.iter().filter(|x| x.0 >= a && x.0 < b).map(|x| x.1).collect();
+        let v: Vec<f64> = s
+            .iter()
+            .filter(|x| x.0 >= a && x.0 < b)
+            .map(|x| x.1)
+            .collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
     };
     let t0 = w[0].0.max(gyro[0].0);
@@ -235,7 +247,11 @@ fn real_toyota_can_log_decodes_speed_and_yaw_rate_like_the_reference() {
 /// Label every recording of `recordings` with the maps of `maps` into `out/dataset`.
 fn label_folder(recordings: &Path, maps: &Path, out: &Path, cfg: &Config) -> RunReport {
     let (found, ignored) = pipeline::find_recordings(recordings).unwrap();
-    assert_eq!(found.len(), 1, "one drive = one recording: {found:?} {ignored:?}");
+    assert_eq!(
+        found.len(),
+        1,
+        "one drive = one recording: {found:?} {ignored:?}"
+    );
     let plan = RunPlan {
         recordings: found,
         ignored,
@@ -256,8 +272,13 @@ fn label_folder(recordings: &Path, maps: &Path, out: &Path, cfg: &Config) -> Run
 
 /// (stamp, image) of every scan of a committed dataset's one recording.
 fn scans_of(ds: &Path) -> Vec<(i64, serde_json::Value, Vec<f32>)> {
-    let state = std::fs::read_dir(ds.join("state")).unwrap().next().unwrap().unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(state.path()).unwrap()).unwrap();
+    let state = std::fs::read_dir(ds.join("state"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(state.path()).unwrap()).unwrap();
     v["scans"]
         .as_array()
         .unwrap()
@@ -312,7 +333,10 @@ fn simulated_drive_as_files_labels_like_its_bag() {
     let bag = dir.join("recordings/roundabout_s5.mcap");
     let files = dir.join("files/roundabout_s5");
     let written = labeler::sim::files::write_drive_files(&bag, &files, "roundabout_s5").unwrap();
-    assert!(written.data_packets > 2000 && written.fixes >= 15, "{written:?}");
+    assert!(
+        written.data_packets > 2000 && written.fixes >= 15,
+        "{written:?}"
+    );
     assert_eq!(written.position_packets, written.fixes);
     let mut cfg = Config::default();
     cfg.select.every_m = 3.0;
@@ -338,7 +362,11 @@ fn simulated_drive_as_files_labels_like_its_bag() {
     for f in [&written.pcap, &written.candump, &written.dbc] {
         std::fs::copy(f, pp.join(f.file_name().unwrap())).unwrap();
     }
-    std::fs::write(pp.join("drive.toml"), "nmea = \"pcap\"\ngnss_sigma_m = 0.02\n").unwrap();
+    std::fs::write(
+        pp.join("drive.toml"),
+        "nmea = \"pcap\"\ngnss_sigma_m = 0.02\n",
+    )
+    .unwrap();
     let from_pcap = label_folder(&dir.join("pcap_only"), &maps, &dir.join("out_pcap"), &cfg);
     assert_eq!(from_pcap.manifest.scans, from_bag.manifest.scans);
     let dp = compare(&dir.join("out_bag/dataset"), &dir.join("out_pcap/dataset"));
@@ -355,7 +383,11 @@ fn simulate_layout_files_then_run_through_the_binary() {
     let dir = tmp.path();
     simulate(dir, "5", "0.6s", &["--no-truth", "--layout", "files"]);
     let drive = dir.join("recordings/roundabout_s5");
-    for f in ["roundabout_s5.pcap", "roundabout_s5.nmea", "roundabout_s5.candump.log"] {
+    for f in [
+        "roundabout_s5.pcap",
+        "roundabout_s5.nmea",
+        "roundabout_s5.candump.log",
+    ] {
         assert!(drive.join(f).is_file(), "{f}");
     }
     assert!(drive.join("roundabout_s5.dbc").is_file() && drive.join("drive.toml").is_file());
@@ -363,10 +395,11 @@ fn simulate_layout_files_then_run_through_the_binary() {
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
         .collect();
-    assert!(!left.iter().any(|n| n.ends_with(".mcap")), "no bag left: {left:?}");
-    let v = ok_json(
-        labeler_in(dir).args(["--json", "run", "--every", "2m", "--threads", "2"]),
+    assert!(
+        !left.iter().any(|n| n.ends_with(".mcap")),
+        "no bag left: {left:?}"
     );
+    let v = ok_json(labeler_in(dir).args(["--json", "run", "--every", "2m", "--threads", "2"]));
     assert_eq!(v["recordings"], 1, "{v}");
     assert_eq!(v["relabelled"][0], "roundabout_s5", "{v}");
     assert!(v["scans"].as_u64().unwrap() >= 2, "{v}");

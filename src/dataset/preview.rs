@@ -250,7 +250,13 @@ fn side_column(w: usize, panel_h: usize, opt: PreviewOptions, names: bool) -> Ve
             let ty = by + bh + 2;
             let bar = |f: &dyn Fn(f32) -> [u8; 3]| {
                 for i in 0..bw {
-                    rect(bx + i, by, bx + i + 1, by + bh, f(i as f32 / (bw - 1) as f32));
+                    rect(
+                        bx + i,
+                        by,
+                        bx + i + 1,
+                        by + bh,
+                        f(i as f32 / (bw - 1) as f32),
+                    );
                 }
             };
             match k {

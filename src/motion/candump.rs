@@ -48,7 +48,7 @@ fn stamp_ns(s: &str) -> Option<i64> {
 }
 
 fn hex_bytes(s: &str) -> Option<Vec<u8>> {
-    if s.len() % 2 != 0 || !s.is_ascii() {
+    if !s.len().is_multiple_of(2) || !s.is_ascii() {
         return None;
     }
     (0..s.len())
@@ -202,7 +202,14 @@ mod tests {
 
     #[test]
     fn garbage_never_panics() {
-        for t in ["(", "()", "(1.2.3) a b", "(1) c 1#", "(9999999999999999999) c 123#00", "(1.é) c 123#00"] {
+        for t in [
+            "(",
+            "()",
+            "(1.2.3) a b",
+            "(1) c 1#",
+            "(9999999999999999999) c 123#00",
+            "(1.é) c 123#00",
+        ] {
             let _ = parse_candump(t, None);
         }
     }

@@ -127,7 +127,10 @@ pub(crate) fn find_signal(
         )));
     }
     // Many DBCs leave units empty ("" for Toyota's KINEMATICS.YAW_RATE): the config names it.
-    let unit = unit_override.unwrap_or(&sig.unit).trim().to_ascii_lowercase();
+    let unit = unit_override
+        .unwrap_or(&sig.unit)
+        .trim()
+        .to_ascii_lowercase();
     let to_si = match (quantity, unit.as_str()) {
         (Quantity::Speed, "km/h" | "kph" | "kmh" | "km/hr") => 1.0 / 3.6,
         (Quantity::Speed, "m/s" | "mps") => 1.0,
@@ -276,8 +279,26 @@ mod tests {
         std::fs::write(&p, crate::sim::output::DBC).unwrap();
         let dbc = parse_dbc(&p).unwrap();
         let keys = ("a", "b");
-        let v = find_signal(&dbc, &p, "YAW_RATE", "VEHICLE_SPEED", keys, Quantity::Speed, None).unwrap();
-        let w = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::YawRate, None).unwrap();
+        let v = find_signal(
+            &dbc,
+            &p,
+            "YAW_RATE",
+            "VEHICLE_SPEED",
+            keys,
+            Quantity::Speed,
+            None,
+        )
+        .unwrap();
+        let w = find_signal(
+            &dbc,
+            &p,
+            "YAW_RATE",
+            "YAW_RATE",
+            keys,
+            Quantity::YawRate,
+            None,
+        )
+        .unwrap();
         let frame = crate::sim::output::yaw_rate_frame(-0.3, 12.5);
         assert!((v.decode(&frame, 4).unwrap() - 12.5).abs() < 0.01 / 3.6);
         assert!((w.decode(&frame, 4).unwrap() + 0.3).abs() < 0.01f64.to_radians());
@@ -287,7 +308,16 @@ mod tests {
             s.contains("s.dbc") && s.contains("NOPE") && s.contains("VEHICLE_SPEED"),
             "{s}"
         );
-        let e = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::Speed, None).unwrap_err();
+        let e = find_signal(
+            &dbc,
+            &p,
+            "YAW_RATE",
+            "YAW_RATE",
+            keys,
+            Quantity::Speed,
+            None,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("deg/s"), "{e}");
     }
 }

@@ -28,8 +28,10 @@ fn read_text(path: &Path) -> Result<String, MotionError> {
 }
 
 fn name_of(p: &Path) -> String {
-    p.file_name()
-        .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().to_string())
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |n| n.to_string_lossy().to_string(),
+    )
 }
 
 /// NMEA of the drive: the log's text, or the position packets' sentences one per line.
@@ -49,7 +51,11 @@ fn nmea_text(
                         text.push('\n');
                     }
                     Err(e) if e.is_fatal() => return Err(e.into()),
-                    Err(_) => *skipped.entry("pcap: bad position packet".into()).or_default() += 1,
+                    Err(_) => {
+                        *skipped
+                            .entry("pcap: bad position packet".into())
+                            .or_default() += 1
+                    }
                 }
             }
             Ok((text, format!("{} position packets", name_of(&fd.pcap))))
@@ -70,7 +76,12 @@ fn add_skips(
 }
 
 /// Fixes with σ from the log, on the LiDAR clock.
-fn fixes_of(log: &NmeaLog, fd: &FileDrive, file: &str, skipped: &mut BTreeMap<String, u64>) -> Vec<Fix> {
+fn fixes_of(
+    log: &NmeaLog,
+    fd: &FileDrive,
+    file: &str,
+    skipped: &mut BTreeMap<String, u64>,
+) -> Vec<Fix> {
     let mut fixes: Vec<Fix> = Vec::with_capacity(log.fixes.len());
     let mut last_alt_m = 0.0;
     for f in &log.fixes {
@@ -79,7 +90,9 @@ fn fixes_of(log: &NmeaLog, fd: &FileDrive, file: &str, skipped: &mut BTreeMap<St
             (_, _, Some(s)) => (s, s),
             _ => {
                 *skipped
-                    .entry(format!("{file}: fix without GST σ (set gnss_sigma_m in drive.toml)"))
+                    .entry(format!(
+                        "{file}: fix without GST σ (set gnss_sigma_m in drive.toml)"
+                    ))
                     .or_default() += 1;
                 continue;
             }
@@ -131,7 +144,9 @@ fn headings_of(log: &NmeaLog, fd: &FileDrive) -> (Vec<Heading>, &'static str) {
         .headings
         .iter()
         .filter(|h| h.from_course != true_heading)
-        .filter(|h| !h.from_course || speed_at(h.stamp_ns).is_some_and(|v| v >= MIN_COURSE_SPEED_MPS))
+        .filter(|h| {
+            !h.from_course || speed_at(h.stamp_ns).is_some_and(|v| v >= MIN_COURSE_SPEED_MPS)
+        })
         .map(|h| Heading {
             stamp_ns: h.stamp_ns.saturating_add(fd.nmea_offset_ns),
             roll_rad: 0.0,
@@ -141,7 +156,14 @@ fn headings_of(log: &NmeaLog, fd: &FileDrive) -> (Vec<Heading>, &'static str) {
             var_yaw_rad2: 0.0,
         })
         .collect();
-    (hs, if true_heading { "HDT" } else { "course over ground" })
+    (
+        hs,
+        if true_heading {
+            "HDT"
+        } else {
+            "course over ground"
+        },
+    )
 }
 
 fn wrap_pi(a: f64) -> f64 {
@@ -215,11 +237,13 @@ pub fn read_file_inputs(
     speeds.sort_by_key(|s| s.stamp_ns);
     yaw_rates.sort_by_key(|s| s.stamp_ns);
 
-    let profile = vehicles.get(&cfg.vehicle).ok_or_else(|| MotionError::NoVehicle {
-        path: fd.dir.display().to_string(),
-        name: cfg.vehicle.clone(),
-        known: vehicles.keys().cloned().collect::<Vec<_>>().join(", "),
-    })?;
+    let profile = vehicles
+        .get(&cfg.vehicle)
+        .ok_or_else(|| MotionError::NoVehicle {
+            path: fd.dir.display().to_string(),
+            name: cfg.vehicle.clone(),
+            known: vehicles.keys().cloned().collect::<Vec<_>>().join(", "),
+        })?;
     Ok(Inputs {
         fixes,
         headings,
@@ -289,7 +313,12 @@ mod tests {
         let inputs = read_file_inputs(&fd, &rec, &cfg, &default_vehicles()).unwrap();
         // 2024-01-02 12:00:00 UTC + 0.5 s.
         let t0 = 1_704_196_800_000_000_000i64;
-        assert_eq!(inputs.fixes.len(), 1, "the second epoch has no GST: {:?}", inputs.skipped);
+        assert_eq!(
+            inputs.fixes.len(),
+            1,
+            "the second epoch has no GST: {:?}",
+            inputs.skipped
+        );
         let f = inputs.fixes[0];
         assert_eq!(f.stamp_ns, t0 + 500_000_000);
         assert_eq!((f.var_n_m2, f.var_e_m2), (0.03f64.powi(2), 0.04f64.powi(2)));
@@ -303,11 +332,13 @@ mod tests {
         assert!((inputs.yaw_rates[0].yaw_rate_rps - 0.1).abs() < 1e-3);
         let keys: Vec<&String> = inputs.skipped.keys().collect();
         assert!(
-            keys.iter().any(|k| k.contains("gnss.nmea: fix without GST σ")),
+            keys.iter()
+                .any(|k| k.contains("gnss.nmea: fix without GST σ")),
             "{keys:?}"
         );
         assert!(
-            keys.iter().any(|k| k.contains("can.log: CAN FD frame") && k.contains("line 2")),
+            keys.iter()
+                .any(|k| k.contains("can.log: CAN FD frame") && k.contains("line 2")),
             "{keys:?}"
         );
     }

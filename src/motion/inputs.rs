@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use crate::recording::{CdrError, CdrReader, Recording};
 
-use super::config::{HeadingSource, MotionConfig, VehicleProfile};
 use super::candump::CanFrame as RawFrame;
+use super::config::{HeadingSource, MotionConfig, VehicleProfile};
 use super::dbc::{self, CanSignal, Quantity};
 use super::iso3::Iso3;
 use super::MotionError;

@@ -16,16 +16,17 @@ mod iso3;
 pub mod nmea;
 mod trajectory;
 
+pub use candump::{parse_candump, CanFrame, CandumpLog};
 pub use compensate::{compensate, compensate_scan, lidar_pose_in_map};
 pub use config::{
     default_vehicles, Compensation, HeadingSource, MotionConfig, VehicleProfile, Vehicles,
 };
 pub use dbc::CanSignal;
-pub use candump::{parse_candump, CanFrame, CandumpLog};
-pub use inputs::{
-    decode_can_rates, read_inputs, Extrinsics, Fix, Heading, Inputs, RateSource, Speed, YawRate, TF_TYPE,
-};
 pub use file_inputs::read_file_inputs;
+pub use inputs::{
+    decode_can_rates, read_inputs, Extrinsics, Fix, Heading, Inputs, RateSource, Speed, YawRate,
+    TF_TYPE,
+};
 pub use iso3::Iso3;
 pub use nmea::{parse_iso_date, NmeaError};
 pub use trajectory::{Trajectory, VehiclePose};

@@ -235,12 +235,14 @@ fn parse_payload(payload: &str, line_no: usize) -> Result<(String, Option<Line>)
             _ => Err(format!("{ty}: bad latitude / longitude")),
         }
     };
-    let mk = |tod_ms, said, day| Some(Line {
-        line: line_no,
-        tod_ms,
-        said,
-        day,
-    });
+    let mk = |tod_ms, said, day| {
+        Some(Line {
+            line: line_no,
+            tod_ms,
+            said,
+            day,
+        })
+    };
     let out = match ty.as_str() {
         "GGA" => {
             let t = tod(1)?;
@@ -320,7 +322,9 @@ fn parse_payload(payload: &str, line_no: usize) -> Result<(String, Option<Line>)
         }
         // HDT and VTG carry no time: they belong to the epoch of the sentence before them.
         "HDT" => match num(f.get(1)) {
-            Some(h) if (0.0..=360.0).contains(&h) => mk(-1, Some(Said::Hdt { heading_deg: h }), None),
+            Some(h) if (0.0..=360.0).contains(&h) => {
+                mk(-1, Some(Said::Hdt { heading_deg: h }), None)
+            }
             _ => return Err("HDT: no heading".into()),
         },
         "VTG" => mk(
@@ -370,7 +374,11 @@ pub fn parse_nmea(text: &str, path: &str, date_days: Option<i64>) -> Result<Nmea
                         match last_tod {
                             Some(t) => p.tod_ms = t,
                             None => {
-                                skip(&mut log, "HDT / VTG before any timed sentence".into(), line_no);
+                                skip(
+                                    &mut log,
+                                    "HDT / VTG before any timed sentence".into(),
+                                    line_no,
+                                );
                                 continue;
                             }
                         }
@@ -457,9 +465,15 @@ pub fn parse_nmea(text: &str, path: &str, date_days: Option<i64>) -> Result<Nmea
                 )),
                 _,
             ) => Some((lat_deg, lon_deg, alt_m, quality, line)),
-            (_, Some((Said::Rmc { lat_deg, lon_deg, .. }, line))) => {
-                Some((lat_deg, lon_deg, f64::NAN, 1, line))
-            }
+            (
+                _,
+                Some((
+                    Said::Rmc {
+                        lat_deg, lon_deg, ..
+                    },
+                    line,
+                )),
+            ) => Some((lat_deg, lon_deg, f64::NAN, 1, line)),
             _ => None,
         };
         if let Some((lat_deg, lon_deg, alt_m, quality, line)) = pos {
@@ -602,10 +616,15 @@ $GPGGA,213122.000,4404.1296266,N,12118.8685655,W,2,08,1.2,1102.396,M,-20.300,M,,
     #[test]
     fn no_date_is_an_error_naming_the_file_unless_configured() {
         let text = sentence("GPGGA,120000.00,4842.0,N,00212.0,E,1,8,1.0,100.0,M,0.0,M,,");
-        let e = parse_nmea(&text, "gnss.nmea", None).unwrap_err().to_string();
+        let e = parse_nmea(&text, "gnss.nmea", None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("gnss.nmea") && e.contains("nmea_date"), "{e}");
         let log = parse_nmea(&text, "gnss.nmea", parse_iso_date("2024-01-01")).unwrap();
-        assert_eq!(log.fixes[0].stamp_ns, (1_704_067_200 + 12 * 3600) * 1_000_000_000);
+        assert_eq!(
+            log.fixes[0].stamp_ns,
+            (1_704_067_200 + 12 * 3600) * 1_000_000_000
+        );
     }
 
     #[test]
@@ -620,7 +639,10 @@ $GPGGA,213122.000,4404.1296266,N,12118.8685655,W,2,08,1.2,1102.396,M,-20.300,M,,
     #[test]
     fn writer_round_trips_at_its_precision() {
         for (lat, lon) in [(48.7, 2.2), (-45.877591, 170.500124), (0.00001, -0.9999999)] {
-            let p = format!("GPGGA,101010.100,{},1,8,1.0,100.0,M,0.0,M,,", format_lat_lon(lat, lon));
+            let p = format!(
+                "GPGGA,101010.100,{},1,8,1.0,100.0,M,0.0,M,,",
+                format_lat_lon(lat, lon)
+            );
             let log = parse_nmea(&sentence(&p), "t", Some(0)).unwrap();
             let f = log.fixes[0];
             assert!((f.lat_deg - lat).abs() < 1e-9, "{p}");
@@ -630,7 +652,14 @@ $GPGGA,213122.000,4404.1296266,N,12118.8685655,W,2,08,1.2,1102.396,M,-20.300,M,,
 
     #[test]
     fn garbage_is_counted_never_a_panic() {
-        for t in ["$", "$*", "$GPGGA*00", "$GPGGA,1*3A", "\u{e9}\u{e9}*zz", "$GPHDT,abc*00"] {
+        for t in [
+            "$",
+            "$*",
+            "$GPGGA*00",
+            "$GPGGA,1*3A",
+            "\u{e9}\u{e9}*zz",
+            "$GPHDT,abc*00",
+        ] {
             let _ = parse_nmea(t, "t", Some(0)).unwrap();
         }
         let bad = sentence("GPGGA,12345,4842.0,N,00212.0,E,1,8,1.0,100.0,M,0.0,M,,");

@@ -289,8 +289,8 @@ pub fn open_drive<'m>(
             source: Box::new(source),
         })?;
         let rec = open(&fd.pcap)?;
-        let inputs = motion::read_file_inputs(&fd, &rec, &cfg.motion, &cfg.vehicles)
-            .map_err(in_inputs)?;
+        let inputs =
+            motion::read_file_inputs(&fd, &rec, &cfg.motion, &cfg.vehicles).map_err(in_inputs)?;
         (rec, inputs)
     } else {
         let rec = open(path)?;

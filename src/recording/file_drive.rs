@@ -116,7 +116,11 @@ fn sniff_text(path: &Path) -> TextKind {
     let Ok(f) = std::fs::File::open(path) else {
         return TextKind::Other;
     };
-    for line in BufReader::new(f).split(b'\n').take(200).map_while(Result::ok) {
+    for line in BufReader::new(f)
+        .split(b'\n')
+        .take(200)
+        .map_while(Result::ok)
+    {
         let l = String::from_utf8_lossy(&line);
         let l = l.trim();
         if l.is_empty() || l.starts_with('#') {
@@ -151,7 +155,10 @@ fn list(dir: &Path) -> Result<Listing, FileDriveError> {
         .flatten()
         .map(|e| e.path())
         .filter(|p| p.is_file())
-        .filter(|p| !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.')))
+        .filter(|p| {
+            !p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+        })
         .collect();
     paths.sort();
     let mut l = Listing::default();
@@ -183,7 +190,10 @@ pub fn is_file_drive(dir: &Path) -> bool {
     if dir.join(DRIVE_TOML).is_file() {
         return true;
     }
-    list(dir).is_ok_and(|l| !l.pcaps.is_empty() && !(l.nmea.is_empty() && l.candump.is_empty()))
+    list(dir).is_ok_and(|l| {
+        let logs = !l.nmea.is_empty() || !l.candump.is_empty();
+        !l.pcaps.is_empty() && logs
+    })
 }
 
 fn one(

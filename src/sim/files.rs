@@ -172,8 +172,12 @@ fn position_payload(stamp_ns: i64, nmea: &str) -> Vec<u8> {
     p
 }
 
-fn write_file(path: &Path, f: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>) -> Result<(), SimError> {
-    crate::dataset::write_atomic(path, f).map_err(|e| SimError::Io(format!("{}: {e}", path.display())))
+fn write_file(
+    path: &Path,
+    f: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> Result<(), SimError> {
+    crate::dataset::write_atomic(path, f)
+        .map_err(|e| SimError::Io(format!("{}: {e}", path.display())))
 }
 
 /// Rewrite the simulated bag at `bag` as a drive folder `dir` whose files are named `stem.*`.
@@ -185,7 +189,10 @@ pub fn write_drive_files(bag: &Path, dir: &Path, stem: &str) -> Result<DriveFile
     let mut headings: BTreeMap<i64, f64> = BTreeMap::new();
     let mut frames: Vec<CanFrame> = Vec::new();
     let mut speeds: BTreeMap<i64, f64> = BTreeMap::new();
-    for m in rec.messages(None).map_err(|e| SimError::Io(e.to_string()))? {
+    for m in rec
+        .messages(None)
+        .map_err(|e| SimError::Io(e.to_string()))?
+    {
         let m = m.map_err(|e| SimError::Io(e.to_string()))?;
         match (&*m.topic, &*m.msg_type) {
             (_, "sensor_msgs/msg/NavSatFix") => {
@@ -228,7 +235,10 @@ pub fn write_drive_files(bag: &Path, dir: &Path, stem: &str) -> Result<DriveFile
             writeln!(
                 w,
                 "{}",
-                sentence(&format!("GPGGA,{tod},{ll},{q},12,0.8,{:.3},M,0.000,M,,", f.alt_m))
+                sentence(&format!(
+                    "GPGGA,{tod},{ll},{q},12,0.8,{:.3},M,0.000,M,,",
+                    f.alt_m
+                ))
             )?;
             // Speed and course over ground of the antenna above base_link: the vehicle's
             // speed along its heading (the simulated car does not slip).
@@ -304,7 +314,8 @@ pub fn write_drive_files(bag: &Path, dir: &Path, stem: &str) -> Result<DriveFile
             data_packets += 1;
         }
         for (&t, rmc) in pending {
-            let frame = udp_frame(8308, &position_payload(t, rmc)).map_err(std::io::Error::other)?;
+            let frame =
+                udp_frame(8308, &position_payload(t, rmc)).map_err(std::io::Error::other)?;
             pcap_record(w, t, &frame)?;
             position_packets += 1;
         }

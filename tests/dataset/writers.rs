@@ -571,7 +571,10 @@ fn preview_names_its_channels_and_draws_their_colour_bars() {
     let opt = PreviewOptions::default();
     let img = render_preview(&s, opt).unwrap();
     let panel_h = 32 * opt.row_scale;
-    assert_eq!(img.dimensions(), ((LABEL_W + 1800 + LEGEND_W) as u32, 5 * panel_h));
+    assert_eq!(
+        img.dimensions(),
+        ((LABEL_W + 1800 + LEGEND_W) as u32, 5 * panel_h)
+    );
     let light = |x0: u32, x1: u32, y0: u32, y1: u32| {
         (x0..x1)
             .flat_map(|x| (y0..y1).map(move |y| (x, y)))
@@ -584,21 +587,39 @@ fn preview_names_its_channels_and_draws_their_colour_bars() {
     for k in 0..5 {
         let (y0, y1) = (k * panel_h, (k + 1) * panel_h);
         let text = light(0, LABEL_W as u32, y0, y1);
-        assert!(text >= 15, "panel {k}: {text} text pixels in the name column");
+        assert!(
+            text >= 15,
+            "panel {k}: {text} text pixels in the name column"
+        );
         // The name column's background is the side colour, not the panels' black.
         assert_eq!(img.get_pixel(LABEL_W as u32 - 1, y1 - 1).0, SIDE_RGB);
     }
     let lx = (LABEL_W + 1800) as u32;
     let band = |k: u32| (k * panel_h, (k + 1) * panel_h);
     let (a, b) = band(2);
-    assert!(has(lx, lx + LEGEND_W as u32, a, b, viridis(0.0)), "P(road) bar from 0");
-    assert!(has(lx, lx + LEGEND_W as u32, a, b, viridis(1.0)), "P(road) bar to 1");
+    assert!(
+        has(lx, lx + LEGEND_W as u32, a, b, viridis(0.0)),
+        "P(road) bar from 0"
+    );
+    assert!(
+        has(lx, lx + LEGEND_W as u32, a, b, viridis(1.0)),
+        "P(road) bar to 1"
+    );
     let (a, b) = band(0);
-    assert!(has(lx, lx + LEGEND_W as u32, a, b, [0, 0, 0]), "range bar from black");
-    assert!(has(lx, lx + LEGEND_W as u32, a, b, [255; 3]), "range bar to white");
+    assert!(
+        has(lx, lx + LEGEND_W as u32, a, b, [0, 0, 0]),
+        "range bar from black"
+    );
+    assert!(
+        has(lx, lx + LEGEND_W as u32, a, b, [255; 3]),
+        "range bar to white"
+    );
     for k in 0..5 {
         let (a, b) = band(k);
-        assert!(light(lx, lx + LEGEND_W as u32, a, b) >= 10, "legend of panel {k}");
+        assert!(
+            light(lx, lx + LEGEND_W as u32, a, b) >= 10,
+            "legend of panel {k}"
+        );
     }
 }
 
