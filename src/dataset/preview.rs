@@ -5,6 +5,7 @@
 
 use std::io::Write;
 use std::path::Path;
+use std::sync::{Arc, Mutex};
 
 use image::{ImageEncoder, RgbImage};
 
@@ -192,8 +193,7 @@ pub fn render_preview(scan: &LabelledScan, opt: PreviewOptions) -> Result<RgbIma
     // Panels between the name column and the legend column.
     let full_w = LABEL_W + width + LEGEND_W;
     let mut out = vec![0u8; full_w * 3 * height];
-    let left = side_column(LABEL_W, panel_h, opt, true);
-    let right = side_column(LEGEND_W, panel_h, opt, false);
+    let (left, right) = side_columns(panel_h, opt);
     for y in 0..height {
         let o = y * full_w * 3;
         out[o..o + LABEL_W * 3].copy_from_slice(&left[y * LABEL_W * 3..][..LABEL_W * 3]);
@@ -209,9 +209,26 @@ pub fn render_preview(scan: &LabelledScan, opt: PreviewOptions) -> Result<RgbIma
     })
 }
 
+/// The name and legend columns for this panel height and range scale, drawn once per process
+/// and setting (every scan of a run shares them) instead of once per scan.
+fn side_columns(panel_h: usize, opt: PreviewOptions) -> (Arc<Vec<u8>>, Arc<Vec<u8>>) {
+    type Columns = (usize, u32, Arc<Vec<u8>>, Arc<Vec<u8>>);
+    static LAST: Mutex<Option<Columns>> = Mutex::new(None);
+    let key = (panel_h, opt.max_range_m.to_bits());
+    let mut last = LAST.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some((h, r, left, right)) = last.as_ref() {
+        if (*h, *r) == key {
+            return (left.clone(), right.clone());
+        }
+    }
+    let left = Arc::new(side_column(LABEL_W, panel_h, opt, true));
+    let right = Arc::new(side_column(LEGEND_W, panel_h, opt, false));
+    *last = Some((key.0, key.1, left.clone(), right.clone()));
+    (left, right)
+}
+
 /// One side column (`w` × 5 panels of `panel_h` pixels): the channel names (`names`), or each
-/// panel's colour bar with its scale. The same for every scan of a run: cheap next to the
-/// panels (two small buffers, a few glyphs).
+/// panel's colour bar with its scale.
 fn side_column(w: usize, panel_h: usize, opt: PreviewOptions, names: bool) -> Vec<u8> {
     use plotters::prelude::*;
     crate::evidential::metrics::register_font();
