@@ -356,7 +356,8 @@ fn simulated_drive_as_files_labels_like_its_bag() {
     assert!(dp <= P_ROAD_TOLERANCE, "{dp}");
 
     // The same drive with only the pcap's position packets for GNSS (GPRMC: no GST, no
-    // height, course over ground for the heading) and the simulator's σ configured.
+    // height, course over ground for the heading) and the simulator's σ configured: the same
+    // fixes and headings as from the NMEA log.
     let pp = dir.join("pcap_only/roundabout_s5");
     std::fs::create_dir_all(&pp).unwrap();
     for f in [&written.pcap, &written.candump, &written.dbc] {
@@ -367,11 +368,27 @@ fn simulated_drive_as_files_labels_like_its_bag() {
         "nmea = \"pcap\"\ngnss_sigma_m = 0.02\n",
     )
     .unwrap();
-    let from_pcap = label_folder(&dir.join("pcap_only"), &maps, &dir.join("out_pcap"), &cfg);
-    assert_eq!(from_pcap.manifest.scans, from_bag.manifest.scans);
-    let dp = compare(&dir.join("out_bag/dataset"), &dir.join("out_pcap/dataset"));
-    eprintln!("position packets only: max |ΔP(road)| {dp:.5}");
-    assert!(dp <= P_ROAD_TOLERANCE, "{dp}");
+    let inputs_of = |d: &Path| {
+        let fd = labeler::recording::file_drive::load(d).unwrap();
+        let rec = labeler::recording::open(&fd.pcap).unwrap();
+        motion::read_file_inputs(&fd, &rec, &cfg.motion, &cfg.vehicles).unwrap()
+    };
+    let (log, packets) = (inputs_of(&files), inputs_of(&pp));
+    assert_eq!(packets.fixes.len(), log.fixes.len());
+    for (a, b) in log.fixes.iter().zip(&packets.fixes) {
+        assert_eq!(
+            (a.stamp_ns, a.lat_deg, a.lon_deg),
+            (b.stamp_ns, b.lat_deg, b.lon_deg)
+        );
+        assert_eq!((b.var_e_m2, b.var_n_m2), (0.02f64.powi(2), 0.02f64.powi(2)));
+    }
+    // The car moves from the start (course over ground needs 1 m/s): one heading per fix.
+    assert_eq!(packets.headings.len(), log.headings.len());
+    for (a, b) in log.headings.iter().zip(&packets.headings) {
+        assert_eq!(a.stamp_ns, b.stamp_ns);
+        assert!((a.yaw_rad - b.yaw_rad).abs() < 1e-12, "course = heading");
+    }
+    assert_eq!(packets.speeds, log.speeds, "CAN speeds");
 }
 
 /// `simulate --layout files` writes the drive folder (and no bag), `labeler run` finds it as
