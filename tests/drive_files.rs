@@ -426,3 +426,57 @@ fn simulate_layout_files_then_run_through_the_binary() {
             .unwrap();
     assert_eq!(m["recordings"].as_array().unwrap().len(), 1, "{m}");
 }
+
+/// The GPRMC of a real HDL-32E capture's position packets (VeloView's Monterey sample) as a
+/// drive's GNSS (`nmea = "pcap"`): every packet's sentence passes its checksum, one fix per
+/// second of UTC, dated from the RMC.
+#[test]
+fn real_position_packets_give_dated_fixes() {
+    let Some(pcap) = real("velodyne/veloview_hdl32e_monterey_1.5s_gprmc.pcap") else {
+        return;
+    };
+    let rec = labeler::recording::open(&pcap).unwrap();
+    let sentences: Vec<String> = rec
+        .position_packets()
+        .unwrap()
+        .map(|p| p.unwrap().nmea)
+        .collect();
+    assert_eq!(sentences.len(), 299);
+    let mut times: Vec<&str> = sentences
+        .iter()
+        .map(|s| s.split(',').nth(1).unwrap())
+        .collect();
+    times.dedup();
+    let tmp = tempfile::tempdir().unwrap();
+    let fd = labeler::recording::file_drive::FileDrive {
+        dir: tmp.path().to_path_buf(),
+        pcap: pcap.clone(),
+        nmea: labeler::recording::file_drive::NmeaSource::PositionPackets,
+        candump: None,
+        dbc: None,
+        nmea_offset_ns: 0,
+        can_offset_ns: 0,
+        nmea_date: None,
+        can_interface: None,
+        gnss_sigma_m: Some(2.0),
+    };
+    let cfg = Config::default();
+    let inputs = motion::read_file_inputs(&fd, &rec, &cfg.motion, &cfg.vehicles).unwrap();
+    assert!(inputs.skipped.is_empty(), "{:?}", inputs.skipped);
+    assert_eq!(inputs.fixes.len(), times.len(), "{times:?}");
+    let f = inputs.fixes[0];
+    // $GPRMC,220632,A,3707.8324,N,12139.2864,W,…,111212: 2012-12-11 22:06:32 UTC.
+    assert_eq!(f.stamp_ns, 1_355_263_592_000_000_000);
+    assert!((f.lat_deg - (37.0 + 7.8324 / 60.0)).abs() < 1e-12);
+    assert!((f.lon_deg + (121.0 + 39.2864 / 60.0)).abs() < 1e-12);
+    assert_eq!(f.var_e_m2, 4.0);
+    // Standing still (0.0 knots): no course, so no heading.
+    assert!(inputs.headings.is_empty());
+    eprintln!(
+        "{} position packets, {} fixes ({:?}), speed source {:?}",
+        sentences.len(),
+        inputs.fixes.len(),
+        times,
+        inputs.speed_source
+    );
+}
