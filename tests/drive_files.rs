@@ -344,6 +344,10 @@ fn simulated_drive_as_files_labels_like_its_bag() {
     cfg.dataset.grids = false;
     cfg.dataset.birdseye = false;
     let maps = dir.join("maps");
+    // A sharded run cuts the drive folder into time windows by its capture's span, as a bag.
+    let (found, _) = pipeline::find_recordings(&dir.join("files")).unwrap();
+    let units = pipeline::shard::plan_units(&found, 0.5, &cfg.recording);
+    assert_eq!(units.len(), 3, "1.5 s in 0.5 s windows: {units:?}");
     let from_bag = label_folder(&dir.join("recordings"), &maps, &dir.join("out_bag"), &cfg);
     let from_files = label_folder(&dir.join("files"), &maps, &dir.join("out_files"), &cfg);
     assert_eq!(from_files.manifest.lost, 0, "{:?}", from_files.manifest);

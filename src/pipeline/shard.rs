@@ -65,8 +65,16 @@ pub fn plan_units(recordings: &[Found], window_s: f64, recording: &RecordingConf
     let mut out = Vec::new();
     for f in recordings {
         let bytes = size_bytes(&f.path);
+        // A drive folder's time span is its capture's.
+        let rec_path = if crate::recording::file_drive::is_file_drive(&f.path) {
+            crate::recording::file_drive::load(&f.path)
+                .ok()
+                .map(|d| d.pcap)
+        } else {
+            Some(f.path.clone())
+        };
         let span = (window_s > 0.0)
-            .then(|| crate::recording::open_with(&f.path, recording).ok())
+            .then(|| crate::recording::open_with(rec_path.as_ref()?, recording).ok())
             .flatten()
             .and_then(|rec| rec.quick_time_span_ns().ok().flatten());
         let count = span.map_or(1, |(a, b)| {
