@@ -38,10 +38,52 @@ pub(crate) fn parse_dbc(path: &Path) -> Result<can_dbc::Dbc, MotionError> {
     })?;
     // DBC files are often cp1252; a lossy decode keeps the ASCII grammar intact.
     let text = String::from_utf8_lossy(&raw);
-    can_dbc::Dbc::try_from(text.as_ref()).map_err(|e| MotionError::DbcParse {
-        path: shown,
-        message: e.to_string(),
-    })
+    match can_dbc::Dbc::try_from(text.as_ref()) {
+        Ok(db) => Ok(db),
+        Err(full) => {
+            // Generated DBCs (opendbc's are concatenated parts) often hold a statement the
+            // grammar refuses (a `CM` without `_`, a second VERSION). Decoding needs only the
+            // messages and their signals: read those alone and say what was dropped.
+            let first = full.to_string();
+            let at = first
+                .lines()
+                .find_map(|l| l.trim().strip_prefix("--> "))
+                .unwrap_or("?")
+                .to_string();
+            let reduced = messages_only(&text);
+            match can_dbc::Dbc::try_from(reduced.as_str()) {
+                Ok(db) => {
+                    log::warn!(
+                        "DBC {shown}: not valid DBC at {at} (line:column); read its BO_ / SG_ \
+                         statements only (comments, attributes and value tables dropped)"
+                    );
+                    Ok(db)
+                }
+                Err(_) => Err(MotionError::DbcParse {
+                    path: shown,
+                    message: first,
+                }),
+            }
+        }
+    }
+}
+
+/// The `BO_` and `SG_` lines of a DBC under a minimal header.
+fn messages_only(text: &str) -> String {
+    let mut out = String::from("VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_:\n\n");
+    for l in text.lines() {
+        let t = l.trim();
+        if t.starts_with("BO_ ") {
+            out.push('\n');
+            out.push_str(t);
+            out.push('\n');
+        } else if t.starts_with("SG_ ") {
+            out.push(' ');
+            out.push_str(t);
+            out.push('\n');
+        }
+    }
+    out
 }
 
 /// Look a configured signal up; `keys` name the config keys of message and signal for errors.
@@ -52,6 +94,7 @@ pub(crate) fn find_signal(
     signal: &str,
     keys: (&'static str, &'static str),
     quantity: Quantity,
+    unit_override: Option<&str>,
 ) -> Result<CanSignal, MotionError> {
     let shown = path.display().to_string();
     let Some(msg) = dbc.messages.iter().find(|m| m.name == message) else {
@@ -83,17 +126,21 @@ pub(crate) fn find_signal(
             sig.start_bit, sig.size
         )));
     }
-    let unit = sig.unit.trim().to_ascii_lowercase();
+    // Many DBCs leave units empty ("" for Toyota's KINEMATICS.YAW_RATE): the config names it.
+    let unit = unit_override
+        .unwrap_or(&sig.unit)
+        .trim()
+        .to_ascii_lowercase();
     let to_si = match (quantity, unit.as_str()) {
         (Quantity::Speed, "km/h" | "kph" | "kmh" | "km/hr") => 1.0 / 3.6,
         (Quantity::Speed, "m/s" | "mps") => 1.0,
         (Quantity::Speed, "mph") => 0.44704,
-        (Quantity::YawRate, "deg/s" | "°/s" | "degree/s" | "dps") => 1f64.to_radians(),
+        (Quantity::YawRate, "deg/s" | "deg/sec" | "°/s" | "degree/s" | "dps") => 1f64.to_radians(),
         (Quantity::YawRate, "rad/s" | "rps") => 1.0,
         _ => {
             return Err(bad(format!(
-                "unit {:?} is not a {} unit (expected {})",
-                sig.unit,
+                "unit {:?} is not a {} unit (expected {}; [motion] {} sets it)",
+                unit_override.unwrap_or(&sig.unit),
                 if quantity == Quantity::Speed {
                     "speed"
                 } else {
@@ -103,6 +150,11 @@ pub(crate) fn find_signal(
                     "km/h, m/s or mph"
                 } else {
                     "deg/s or rad/s"
+                },
+                if quantity == Quantity::Speed {
+                    "can_speed_unit"
+                } else {
+                    "can_yaw_rate_unit"
                 }
             )))
         }
@@ -227,18 +279,45 @@ mod tests {
         std::fs::write(&p, crate::sim::output::DBC).unwrap();
         let dbc = parse_dbc(&p).unwrap();
         let keys = ("a", "b");
-        let v = find_signal(&dbc, &p, "YAW_RATE", "VEHICLE_SPEED", keys, Quantity::Speed).unwrap();
-        let w = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::YawRate).unwrap();
+        let v = find_signal(
+            &dbc,
+            &p,
+            "YAW_RATE",
+            "VEHICLE_SPEED",
+            keys,
+            Quantity::Speed,
+            None,
+        )
+        .unwrap();
+        let w = find_signal(
+            &dbc,
+            &p,
+            "YAW_RATE",
+            "YAW_RATE",
+            keys,
+            Quantity::YawRate,
+            None,
+        )
+        .unwrap();
         let frame = crate::sim::output::yaw_rate_frame(-0.3, 12.5);
         assert!((v.decode(&frame, 4).unwrap() - 12.5).abs() < 0.01 / 3.6);
         assert!((w.decode(&frame, 4).unwrap() + 0.3).abs() < 0.01f64.to_radians());
-        let e = find_signal(&dbc, &p, "YAW_RATE", "NOPE", keys, Quantity::Speed).unwrap_err();
+        let e = find_signal(&dbc, &p, "YAW_RATE", "NOPE", keys, Quantity::Speed, None).unwrap_err();
         let s = e.to_string();
         assert!(
             s.contains("s.dbc") && s.contains("NOPE") && s.contains("VEHICLE_SPEED"),
             "{s}"
         );
-        let e = find_signal(&dbc, &p, "YAW_RATE", "YAW_RATE", keys, Quantity::Speed).unwrap_err();
+        let e = find_signal(
+            &dbc,
+            &p,
+            "YAW_RATE",
+            "YAW_RATE",
+            keys,
+            Quantity::Speed,
+            None,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("deg/s"), "{e}");
     }
 }
