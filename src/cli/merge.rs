@@ -15,7 +15,7 @@ use crate::pipeline::{self, MergePlan};
 /// Joins the N partial datasets of `labeler run --shard I/N` (all of them, any order) into
 /// the dataset an unsharded `labeler run` writes: the same scans, names, rows, splits and
 /// train statistics. Scan files are hard-linked from the parts (copied across
-/// filesystems); the splits are recomputed over all scans with the tile rule and the buffer,
+/// filesystems) and the parts' Parquet row groups appended as stored; the splits are recomputed over all scans with the tile rule and the buffer,
 /// so a tile never straddles train and validation whichever shard its scans came from. A
 /// missing or failed shard is named; the previous dataset at OUT stays intact until the
 /// merged one is swapped in. The parts are read under a shared lock, OUT under its

@@ -3,8 +3,10 @@
 //! filesystems) into a staging folder, a recording's windows are joined back into its state,
 //! and the dataset-level files are rebuilt by the same [`manifest::finalize`] a run calls:
 //! splits over all scans (a tile never straddles train and validation, whichever shard its
-//! scans came from), train statistics from the per-scan sums, `dataset.parquet` in plan order.
-//! The previous dataset stays intact until the new one is swapped in.
+//! scans came from), train statistics from the per-scan sums, and `dataset.parquet` from the
+//! parts' row groups appended as stored (only the split column rewritten: no image is
+//! decoded or recompressed; rows follow the parts' order). The previous dataset stays intact
+//! until the new one is swapped in.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
