@@ -221,14 +221,12 @@ pub fn diff(
     d
 }
 
-/// Every row of a dataset Parquet file by scan name (each column's value as Arrow data), and
-/// the footer's key-value metadata: what two files hold, whatever their row order and groups.
-pub fn parquet_rows(
-    path: &Path,
-) -> (
-    std::collections::BTreeMap<String, Vec<arrow_array::ArrayRef>>,
-    Vec<(String, Option<String>)>,
-) {
+/// A dataset Parquet file's rows by scan name (each column's value as Arrow data).
+pub type RowsByName = std::collections::BTreeMap<String, Vec<arrow_array::ArrayRef>>;
+
+/// Every row of a dataset Parquet file by scan name, and the footer's key-value metadata:
+/// what two files hold, whatever their row order and groups.
+pub fn parquet_rows(path: &Path) -> (RowsByName, Vec<(String, Option<String>)>) {
     use arrow_array::Array;
     let f = std::fs::File::open(path).unwrap();
     let b = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).unwrap();
