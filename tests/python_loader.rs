@@ -36,11 +36,13 @@ fn the_python_loader_reads_what_run_wrote() {
         env!("CARGO_MANIFEST_DIR"),
         "/python/test_labeler_dataset.py"
     );
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(dir.join("out/dataset"))
-        .output()
-        .unwrap();
+    let text = python_ok(&[script.as_ref(), dir.join("out/dataset").as_os_str()]);
+    assert!(text.contains("scans match their .npy files"), "{text}");
+}
+
+/// Runs python3 with `args`, asserts it succeeded and returns its stdout and stderr (printed).
+fn python_ok(args: &[&std::ffi::OsStr]) -> String {
+    let out = Command::new("python3").args(args).output().unwrap();
     let text = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
@@ -48,7 +50,7 @@ fn the_python_loader_reads_what_run_wrote() {
     );
     eprintln!("{text}");
     assert!(out.status.success(), "{text}");
-    assert!(text.contains("scans match their .npy files"), "{text}");
+    text
 }
 
 /// The partitioned layout (`[writers] parquet_layout = "partitioned"`): `pyarrow.dataset` and
@@ -120,30 +122,17 @@ assert p["name"].to_list() == t["name"].to_pylist()
 assert p["split"].to_list() == t["split"].to_pylist()
 print(f"polars.scan_parquet: {p.height} rows as in dataset.parquet")
 "#;
-    let out = Command::new("python3")
-        .args(["-c", check])
-        .arg(&parts)
-        .arg(dir.join("out/single"))
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    eprintln!("{text}");
-    assert!(out.status.success(), "{text}");
+    let single = dir.join("out/single");
+    let text = python_ok(&[
+        "-c".as_ref(),
+        check.as_ref(),
+        parts.as_os_str(),
+        single.as_os_str(),
+    ]);
     assert!(text.contains("pyarrow.dataset:"), "{text}");
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/python/test_labeler_dataset.py"
     );
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(&parts)
-        .output()
-        .unwrap();
-    let text =
-        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{text}");
+    python_ok(&[script.as_ref(), parts.as_os_str()]);
 }

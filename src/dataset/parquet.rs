@@ -620,45 +620,49 @@ pub fn append_row_groups(
                     message: format!("schema differs from {}'s", shown(first)),
                 });
             }
-            for (g, rg) in reader.metadata().row_groups().iter().enumerate() {
-                // The names of the group's rows give their new split.
-                let builder =
-                    ParquetRecordBatchReaderBuilder::try_new(f.try_clone().map_err(|source| {
-                        ParquetWriteError::Io {
-                            path: shown(input),
-                            source,
-                        }
-                    })?)
-                    .map_err(pe(input))?;
-                let mask = ProjectionMask::leaves(builder.parquet_schema(), [name_col]);
-                let batches = builder
-                    .with_projection(mask)
-                    .with_row_groups(vec![g])
-                    .build()
-                    .map_err(pe(input))?;
-                let mut splits: Vec<ByteArray> = Vec::with_capacity(rg.num_rows() as usize);
-                for b in batches {
-                    let b = b.map_err(|e| ParquetWriteError::Parquet {
+            // The new split of every row, from the name column read once per file.
+            let builder =
+                ParquetRecordBatchReaderBuilder::try_new(f.try_clone().map_err(|source| {
+                    ParquetWriteError::Io {
                         path: shown(input),
-                        message: e.to_string(),
-                    })?;
-                    let names = b
-                        .column(0)
-                        .as_any()
-                        .downcast_ref::<StringArray>()
-                        .ok_or_else(|| ParquetWriteError::Parquet {
-                            path: shown(input),
-                            message: "name column is not utf8".into(),
-                        })?;
-                    for n in names.iter() {
-                        let n = n.unwrap_or_default();
-                        let side = split_of(n).ok_or_else(|| ParquetWriteError::Parquet {
-                            path: shown(input),
-                            message: format!("row {n:?} is no scan of the merged dataset"),
-                        })?;
-                        splits.push(ByteArray::from(side));
+                        source,
                     }
+                })?)
+                .map_err(pe(input))?;
+            let mask = ProjectionMask::leaves(builder.parquet_schema(), [name_col]);
+            let mut sides: Vec<ByteArray> = Vec::new();
+            for b in builder.with_projection(mask).build().map_err(pe(input))? {
+                let b = b.map_err(|e| ParquetWriteError::Parquet {
+                    path: shown(input),
+                    message: e.to_string(),
+                })?;
+                let names = b
+                    .column(0)
+                    .as_any()
+                    .downcast_ref::<StringArray>()
+                    .ok_or_else(|| ParquetWriteError::Parquet {
+                        path: shown(input),
+                        message: "name column is not utf8".into(),
+                    })?;
+                for n in names.iter() {
+                    let n = n.unwrap_or_default();
+                    let side = split_of(n).ok_or_else(|| ParquetWriteError::Parquet {
+                        path: shown(input),
+                        message: format!("row {n:?} is no scan of the merged dataset"),
+                    })?;
+                    sides.push(ByteArray::from(side));
                 }
+            }
+            let mut at = 0usize;
+            for rg in reader.metadata().row_groups() {
+                let n = rg.num_rows() as usize;
+                let splits = sides
+                    .get(at..at + n)
+                    .ok_or_else(|| ParquetWriteError::Parquet {
+                        path: shown(input),
+                        message: format!("{} name values for the row groups' rows", sides.len()),
+                    })?;
+                at += n;
                 let mut out_rg = w.next_row_group().map_err(pe(out))?;
                 for (c, col) in rg.columns().iter().enumerate() {
                     if c == split_col {
@@ -669,7 +673,7 @@ pub fn append_row_groups(
                             }
                         })?;
                         cw.typed::<ByteArrayType>()
-                            .write_batch(&splits, None, None)
+                            .write_batch(splits, None, None)
                             .map_err(pe(out))?;
                         cw.close().map_err(pe(out))?;
                     } else {
