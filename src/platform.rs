@@ -15,6 +15,18 @@ pub fn map_readonly(file: &File) -> io::Result<memmap2::Mmap> {
     unsafe { memmap2::Mmap::map(file) }
 }
 
+/// Hand the allocator's free pages back to the kernel (glibc `malloc_trim`; a no-op with other
+/// C libraries). glibc keeps freed chunks of its arenas resident, and a long run's many
+/// megabyte-sized image buffers, interleaved with the few that live on, left the resident
+/// size growing with the number of scans although the live heap did not.
+pub fn release_free_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists; it takes no pointer.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 /// Start writing back a file's dirty pages without waiting (Linux `sync_file_range`); a no-op
 /// elsewhere. A failure only means the writeback starts later: the final sync still makes the
 /// file durable.

@@ -55,6 +55,31 @@ fn peaks(rec: &recording::Recording) -> (usize, usize, u64) {
     (early, PEAK.load(Ordering::Relaxed), packets)
 }
 
+/// The inputs pass over the same bag, every message kept: it hands them on a batch of chunks
+/// at a time, so the peak after message 1000 is that of one batch again, not the file's 9.7 MB.
+fn inputs_pass_is_flat(path: &std::path::Path) {
+    let rec = recording::open(path).unwrap();
+    let (mut early, mut n) = (0, 0u64);
+    PEAK.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
+    let indexed = rec.for_each_kept(&|_, _| true, &mut |m| {
+        let m = m.unwrap();
+        n += 1;
+        if m.msg_index == 1_000 {
+            early = PEAK.load(Ordering::Relaxed);
+            PEAK.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
+        }
+    });
+    let late = PEAK.load(Ordering::Relaxed);
+    eprintln!("inputs pass: live heap peak {early} B (to message 1000), {late} B (after)");
+    assert!(indexed);
+    assert_eq!(n, MESSAGES);
+    assert!(early > 0);
+    assert!(
+        late <= early + early / 4 && late < 6 * 1024 * 1024,
+        "inputs pass: live heap peak {early} B to message 1000, {late} B after"
+    );
+}
+
 #[test]
 fn live_heap_does_not_grow_with_recording_length() {
     let dir = tempfile::tempdir().unwrap();
@@ -73,6 +98,7 @@ fn live_heap_does_not_grow_with_recording_length() {
     common::write_mcap(&mcap, &topics);
     common::write_db3(&db3, &topics);
     drop(topics);
+    inputs_pass_is_flat(&mcap);
     for path in [mcap, db3] {
         let rec = recording::open(&path).unwrap();
         let (early, late, packets) = peaks(&rec);

@@ -521,6 +521,7 @@ fn write_parquet(
             );
             written?;
             ready = read?;
+            crate::platform::release_free_heap();
         }
         w.finish()?;
         Ok(())

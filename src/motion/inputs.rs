@@ -123,6 +123,18 @@ pub struct Inputs {
     pub skipped: BTreeMap<String, u64>,
 }
 
+impl Inputs {
+    /// Empties the fix, heading, speed and yaw-rate series (their memory freed), keeping the
+    /// sources, extrinsics and skips: for callers done with them once a [`super::Trajectory`]
+    /// is built.
+    pub fn clear_series(&mut self) {
+        self.fixes = Vec::new();
+        self.headings = Vec::new();
+        self.speeds = Vec::new();
+        self.yaw_rates = Vec::new();
+    }
+}
+
 #[derive(Default)]
 struct Collected {
     fixes: BTreeMap<String, Vec<Fix>>,
@@ -166,7 +178,7 @@ pub fn read_inputs(
     );
     // Velodyne packets are most of a bag's bytes and none of this pass's business.
     let keep = |_: &str, ty: &str| !Recording::is_lidar_type(ty);
-    for item in rec.messages_kept(&keep)?.messages {
+    rec.for_each_kept(&keep, &mut |item| {
         let m = match item {
             Ok(m) => m,
             Err(e) => {
@@ -174,7 +186,7 @@ pub fn read_inputs(
                     "recording: {}",
                     short_reason(&crate::error::error_chain(&e))
                 ));
-                continue;
+                return;
             }
         };
         let ty = norm_type(&m.msg_type);
@@ -260,7 +272,7 @@ pub fn read_inputs(
                 short_reason(&crate::error::error_chain(&e))
             ));
         }
-    }
+    });
 
     // Fixes: one topic.
     let (fix_topic, mut fixes) = pick(

@@ -257,6 +257,8 @@ pub fn choose_map<'m>(maps: &'m [MapFile], fixes: &[(f64, f64)]) -> Option<&'m M
 /// A recording opened for labelling: its inputs, the map that holds it, the trajectory.
 pub struct Drive<'m> {
     pub rec: recording::Recording,
+    /// Sources, extrinsics and skips; its series (fixes, headings, speeds, yaw rates) are
+    /// emptied once the trajectory and track hold what labelling needs of them.
     pub inputs: motion::Inputs,
     pub map: &'m MapFile,
     pub projector: Projector,
@@ -283,7 +285,7 @@ pub fn open_drive<'m>(
         path: path.to_path_buf(),
         source: Box::new(source),
     };
-    let (rec, inputs) = if recording::file_drive::is_file_drive(path) {
+    let (rec, mut inputs) = if recording::file_drive::is_file_drive(path) {
         let fd = recording::file_drive::load(path).map_err(|source| DriveError::FileDrive {
             path: path.to_path_buf(),
             source: Box::new(source),
@@ -348,6 +350,9 @@ pub fn open_drive<'m>(
                 .map(|p| (x.stamp_ns, p.east_m, p.north_m))
         })
         .collect();
+    // Held twice, the series would grow the run's memory with the drive's length.
+    inputs.clear_series();
+    crate::platform::release_free_heap();
     Ok(Drive {
         rec,
         inputs,

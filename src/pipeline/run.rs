@@ -490,6 +490,11 @@ fn label_recording(
                             out,
                         )?;
                         progress.scan_written();
+                        // Now and then: freed image buffers otherwise stay resident (see
+                        // `release_free_heap`), more of them the longer the drive.
+                        if job.k.is_multiple_of(TRIM_EVERY_SCANS) {
+                            crate::platform::release_free_heap();
+                        }
                         Ok(meta)
                     })
                     .collect()
@@ -563,6 +568,9 @@ fn label_recording(
         window: f.window,
     })
 }
+
+/// Rotation-index stride of the hand-backs of the allocator's free pages.
+const TRIM_EVERY_SCANS: u64 = 16;
 
 /// Wall and process CPU time of one phase of a run, for `-v` logs: CPU near 2× wall on two
 /// cores means the phase keeps both busy.

@@ -126,22 +126,38 @@ impl McapPart {
 }
 
 impl McapPart {
-    /// The messages `keep(topic, type)` accepts, in stream order with their stream indexes
-    /// (from `base_index`), and the file's message count, read from the summary's chunk
-    /// index with the chunks decompressed in parallel (rayon). None when the file has no
-    /// chunk index, when its chunks do not hold every message the statistics count, or when
-    /// anything fails: the caller then streams, which reports errors where they are.
-    pub(crate) fn messages_indexed(
+    /// Passes the messages `keep(topic, type)` accepts to `f`, in chunk order, with their
+    /// stream index counted from `base_index`. Chunks are decompressed in parallel, a batch of
+    /// [`CHUNKS_PER_BATCH`] at a time, and a batch is handed on only once all of it read: what
+    /// is held at once does not grow with the recording. On the way it notes each chunk's
+    /// Velodyne packet stamps (see `packet_spans`).
+    pub(crate) fn for_each_indexed(
         &self,
         keep: &(dyn Fn(&str, &str) -> bool + Sync),
         base_index: u64,
-    ) -> Option<(Vec<Message<'static>>, u64)> {
+        f: &mut dyn FnMut(Message<'static>),
+    ) -> IndexedRead {
+        self.for_each_indexed_in(keep, base_index, CHUNKS_PER_BATCH, f)
+    }
+
+    /// [`McapPart::for_each_indexed`] with `batch` chunks decompressed at a time.
+    fn for_each_indexed_in(
+        &self,
+        keep: &(dyn Fn(&str, &str) -> bool + Sync),
+        base_index: u64,
+        batch: usize,
+        f: &mut dyn FnMut(Message<'static>),
+    ) -> IndexedRead {
         use rayon::prelude::*;
-        let summary = mcap::Summary::read(&self.map).ok()??;
-        let total = summary.stats.as_ref()?.message_count;
+        let Ok(Some(summary)) = mcap::Summary::read(&self.map) else {
+            return IndexedRead::Unindexed;
+        };
+        let Some(total) = summary.stats.as_ref().map(|s| s.message_count) else {
+            return IndexedRead::Unindexed;
+        };
         let mut chunks = summary.chunk_indexes.clone();
         if chunks.is_empty() {
-            return None;
+            return IndexedRead::Unindexed;
         }
         chunks.sort_by_key(|c| c.chunk_start_offset);
         let names: BTreeMap<u16, (Arc<str>, Arc<str>, bool)> = summary
@@ -157,70 +173,94 @@ impl McapPart {
         // the packet-stamp spans of its Velodyne channels (None: one did not parse).
         type Kept = Vec<(u64, Message<'static>)>;
         type Spans = BTreeMap<u16, Option<(i64, i64)>>;
-        let per_chunk: Vec<(u64, Kept, Spans)> = chunks
-            .par_iter()
-            .map(|index| -> Option<(u64, Kept, Spans)> {
-                let mut count = 0u64;
-                let mut kept = Vec::new();
-                let mut spans = Spans::new();
-                let mut ok = true;
-                let read = for_each_chunk_message(&summary, &self.map, index, &mut |m| {
-                    let Some((topic, msg_type, wanted)) = names.get(&m.channel_id) else {
+        let read_chunk = |index: &mcap::records::ChunkIndex| -> Option<(u64, Kept, Spans)> {
+            let mut count = 0u64;
+            let mut kept = Vec::new();
+            let mut spans = Spans::new();
+            let mut ok = true;
+            let read = for_each_chunk_message(&summary, &self.map, index, &mut |m| {
+                let Some((topic, msg_type, wanted)) = names.get(&m.channel_id) else {
+                    ok = false;
+                    return false;
+                };
+                if !*wanted && Recording::is_lidar_type(msg_type) {
+                    let span = super::packet_stamp_span(msg_type, m.data);
+                    let entry = spans.entry(m.channel_id).or_insert(span);
+                    *entry = entry.zip(span).map(|(a, b)| super::span_union(a, b));
+                }
+                if *wanted {
+                    let Ok(log_time_ns) = i64::try_from(m.log_time) else {
                         ok = false;
                         return false;
                     };
-                    if !*wanted && Recording::is_lidar_type(msg_type) {
-                        let span = super::packet_stamp_span(msg_type, m.data);
-                        let entry = spans.entry(m.channel_id).or_insert(span);
-                        *entry = entry.zip(span).map(|(a, b)| super::span_union(a, b));
-                    }
-                    if *wanted {
-                        let Ok(log_time_ns) = i64::try_from(m.log_time) else {
-                            ok = false;
-                            return false;
-                        };
-                        kept.push((
-                            count,
-                            Message {
-                                topic: topic.clone(),
-                                msg_type: msg_type.clone(),
-                                log_time_ns,
-                                msg_index: 0,
-                                data: Cow::Owned(m.data.to_vec()),
-                            },
-                        ));
-                    }
-                    count += 1;
-                    true
-                });
-                (read.is_ok() && ok).then_some((count, kept, spans))
-            })
-            .collect::<Option<Vec<_>>>()?;
-        if per_chunk.iter().map(|(n, _, _)| n).sum::<u64>() != total {
-            return None;
-        }
-        let spans: PacketSpans = chunks
-            .iter()
-            .zip(&per_chunk)
-            .flat_map(|(index, (_, _, spans))| {
-                spans.iter().filter_map(|(&channel, span)| {
+                    kept.push((
+                        count,
+                        Message {
+                            topic: topic.clone(),
+                            msg_type: msg_type.clone(),
+                            log_time_ns,
+                            msg_index: 0,
+                            data: Cow::Owned(m.data.to_vec()),
+                        },
+                    ));
+                }
+                count += 1;
+                true
+            });
+            (read.is_ok() && ok).then_some((count, kept, spans))
+        };
+        let mut spans = PacketSpans::new();
+        let mut read = 0u64;
+        let mut rest = &chunks[..];
+        while !rest.is_empty() {
+            // Up to `batch` chunks, fewer when their records pass BATCH_BYTES.
+            let mut n = 0;
+            let mut bytes = 0u64;
+            while n < rest.len() && n < batch.max(1) && (n == 0 || bytes < BATCH_BYTES) {
+                bytes = bytes.saturating_add(rest[n].uncompressed_size);
+                n += 1;
+            }
+            let (batch, tail) = rest.split_at(n);
+            rest = tail;
+            let Some(per_chunk) = batch.par_iter().map(read_chunk).collect::<Option<Vec<_>>>()
+            else {
+                return IndexedRead::Failed { read };
+            };
+            for (index, (count, kept, chunk_spans)) in batch.iter().zip(per_chunk) {
+                spans.extend(chunk_spans.into_iter().filter_map(|(channel, span)| {
                     span.map(|s| ((index.chunk_start_offset, channel), s))
-                })
-            })
-            .collect();
-        // A second call reads the same file to the same spans.
-        let _ = self.packet_spans.set(spans);
-        let mut out = Vec::new();
-        let mut first = base_index;
-        for (count, kept, _) in per_chunk {
-            out.extend(kept.into_iter().map(|(k, mut m)| {
-                m.msg_index = first + k;
-                m
-            }));
-            first += count;
+                }));
+                for (k, mut m) in kept {
+                    m.msg_index = base_index + read + k;
+                    f(m);
+                }
+                read += count;
+            }
         }
-        Some((out, total))
+        if read == total {
+            // A second call reads the same file to the same spans.
+            let _ = self.packet_spans.set(spans);
+        }
+        IndexedRead::Done { read, total }
     }
+}
+
+/// Chunks decompressed in parallel before their messages are handed on: enough to keep
+/// every core busy, few enough that the kept messages of a batch stay small.
+const CHUNKS_PER_BATCH: usize = 64;
+/// A batch also ends once its chunks hold this many bytes uncompressed (a bag of only small
+/// topics keeps most of what it reads).
+const BATCH_BYTES: u64 = 32 << 20;
+
+/// How [`McapPart::for_each_indexed`] ended.
+pub(crate) enum IndexedRead {
+    /// No usable summary or chunk index: nothing was handed on.
+    Unindexed,
+    /// Every chunk read, `read` messages in all (kept or not); the summary counts `total`.
+    Done { read: u64, total: u64 },
+    /// A chunk failed to read after the first `read` messages of the part (kept or not) were
+    /// handed on: the rest must be streamed.
+    Failed { read: u64 },
 }
 
 /// Largest chunk decompressed in one buffer; larger ones (or a corrupt size) stream.
@@ -693,8 +733,133 @@ mod tests {
 
     fn inputs_pass(part: &McapPart) {
         let keep = |_: &str, ty: &str| !Recording::is_lidar_type(ty);
-        let (kept, count) = part.messages_indexed(&keep, 0).unwrap();
-        assert_eq!((kept.len(), count), (80, 280));
+        let mut kept = 0;
+        let read = part.for_each_indexed(&keep, 0, &mut |_| kept += 1);
+        assert!(matches!(
+            read,
+            IndexedRead::Done {
+                read: 280,
+                total: 280
+            }
+        ));
+        assert_eq!(kept, 80);
+    }
+
+    /// (stream index, topic, payload) of what `for_each_indexed_in` hands on.
+    fn indexed(part: &McapPart, batch: usize) -> (Vec<(u64, String, Vec<u8>)>, IndexedRead) {
+        let keep = |t: &str, _: &str| t == "/b";
+        let mut got = Vec::new();
+        let read = part.for_each_indexed_in(&keep, 5, batch, &mut |m| {
+            got.push((m.msg_index, m.topic.to_string(), m.data.to_vec()))
+        });
+        (got, read)
+    }
+
+    #[test]
+    fn batched_indexed_reads_hand_on_what_the_stream_holds_in_its_order() {
+        let (_tmp, part) = small_chunks(true);
+        let chunks = mcap::Summary::read(&part.map)
+            .unwrap()
+            .unwrap()
+            .chunk_indexes
+            .len();
+        assert!(chunks > 40, "{chunks} chunks");
+        let streamed: Vec<(u64, String, Vec<u8>)> = part
+            .messages(None, 5)
+            .map(|m| m.unwrap())
+            .filter(|m| &*m.topic == "/b")
+            .map(|m| (m.msg_index, m.topic.to_string(), m.data.to_vec()))
+            .collect();
+        assert_eq!(streamed.len(), 80);
+        for batch in [1, 3, 7, 64, chunks, 10 * chunks] {
+            let (got, read) = indexed(&part, batch);
+            assert_eq!(got, streamed, "batch {batch}");
+            assert!(matches!(
+                read,
+                IndexedRead::Done {
+                    read: 280,
+                    total: 280
+                }
+            ));
+        }
+    }
+
+    #[test]
+    fn a_recording_damaged_past_the_first_batch_reads_as_its_stream() {
+        let (tmp, part) = small_chunks(true);
+        let mut chunks = mcap::Summary::read(&part.map)
+            .unwrap()
+            .unwrap()
+            .chunk_indexes;
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        assert!(
+            chunks.len() > CHUNKS_PER_BATCH + 2,
+            "{} chunks",
+            chunks.len()
+        );
+        drop(part);
+        let mut bytes = std::fs::read(tmp.path()).unwrap();
+        let c = &chunks[CHUNKS_PER_BATCH + 1];
+        let mid = (c.chunk_start_offset + c.chunk_length / 2) as usize;
+        bytes[mid] ^= 0x5a;
+        bytes[mid + 1] ^= 0x5a;
+        let path = tmp.path().with_extension("mcap");
+        std::fs::write(&path, &bytes).unwrap();
+        let rec = crate::recording::open(&path).unwrap();
+        type Item = Result<(u64, String, Vec<u8>), String>;
+        let row = |m: Result<Message<'_>, RecordingError>| -> Item {
+            m.map(|m| (m.msg_index, m.topic.to_string(), m.data.to_vec()))
+                .map_err(|e| e.to_string())
+        };
+        let keep = |t: &str, _: &str| t == "/b";
+        let mut got: Vec<Item> = Vec::new();
+        let indexed = rec.for_each_kept(&keep, &mut |m| got.push(row(m)));
+        assert!(!indexed, "the damaged part must have been streamed");
+        // The oracle: the whole stream, filtered; the damage shows as its errors.
+        let want: Vec<Item> = rec
+            .messages(None)
+            .unwrap()
+            .filter(|m| m.as_ref().map_or(true, |m| &*m.topic == "/b"))
+            .map(row)
+            .collect();
+        assert!(want.iter().any(Result::is_err));
+        assert_eq!(got, want);
+        let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn a_damaged_chunk_stops_the_batches_after_the_last_whole_batch() {
+        let (tmp, part) = small_chunks(true);
+        let mut chunks = mcap::Summary::read(&part.map)
+            .unwrap()
+            .unwrap()
+            .chunk_indexes;
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let streamed: Vec<(u64, String, Vec<u8>)> = part
+            .messages(None, 5)
+            .map(|m| m.unwrap())
+            .filter(|m| &*m.topic == "/b")
+            .map(|m| (m.msg_index, m.topic.to_string(), m.data.to_vec()))
+            .collect();
+        drop(part);
+        // Chunk 25's opcode no longer says "chunk": batches of 10 read chunks 0–19 only.
+        let mut bytes = std::fs::read(tmp.path()).unwrap();
+        bytes[chunks[25].chunk_start_offset as usize] = 0x7f;
+        std::fs::write(tmp.path(), &bytes).unwrap();
+        let part = McapPart::open(tmp.path(), tmp.reopen().unwrap()).unwrap();
+        let (got, read) = indexed(&part, 10);
+        let IndexedRead::Failed { read } = read else {
+            panic!("the damaged chunk was not noticed");
+        };
+        // What was handed on is the stream's prefix up to the first message of chunk 20.
+        assert!(read > 0);
+        let prefix: Vec<_> = streamed
+            .iter()
+            .filter(|r| r.0 < 5 + read)
+            .cloned()
+            .collect();
+        assert_eq!(got, prefix);
+        assert!(got.len() < streamed.len());
     }
 
     #[test]

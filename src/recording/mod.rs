@@ -361,25 +361,43 @@ impl Recording {
         Ok(Messages::new(self, topic))
     }
 
-    /// [`Recording::messages`]`(None)` without the messages `keep(topic, type)` rejects (its
-    /// errors kept), collected: each MCAP file (of a split bag too) with a chunk index has
-    /// its chunks decompressed in parallel, other parts are streamed. For passes over the
-    /// small topics (GNSS, IMU, CAN, tf) of a bag whose bytes are mostly Velodyne packets;
-    /// on the way it notes each chunk's Velodyne packet stamps for
-    /// [`Recording::lidar_packets_skipping`].
-    pub fn messages_kept(
+    /// [`Recording::messages`]`(None)` without the messages `keep(topic, type)` rejects, each
+    /// passed to `f` (with the stream's errors) in stream order: each MCAP file (of a split
+    /// bag too) with a chunk index has its chunks decompressed in parallel, a batch at a
+    /// time, other parts are streamed. Nothing is collected, so a pass over the small topics
+    /// (GNSS, IMU, CAN, tf) of a bag whose bytes are mostly Velodyne packets holds no more for
+    /// a long drive than for a short one. On the way it notes each chunk's Velodyne packet
+    /// stamps for [`Recording::lidar_packets_skipping`]. Returns true when every part was
+    /// read from its chunk index.
+    pub fn for_each_kept(
         &self,
         keep: &(dyn Fn(&str, &str) -> bool + Sync),
-    ) -> Result<KeptMessages, RecordingError> {
-        let mut messages = Vec::new();
+        f: &mut dyn FnMut(Result<Message<'_>, RecordingError>),
+    ) -> bool {
         let mut indexed = true;
         let mut base_index = 0u64;
         for (i, part) in self.parts.iter().enumerate() {
+            // Messages of this part already handed on (kept or not) by the indexed reader.
+            let mut done = 0u64;
             if let Part::Mcap(p) = part {
-                if let Some((v, count)) = p.messages_indexed(keep, base_index) {
-                    messages.extend(v.into_iter().map(Ok));
-                    base_index += count;
-                    continue;
+                match p.for_each_indexed(keep, base_index, &mut |m| f(Ok(m))) {
+                    mcap_file::IndexedRead::Done { read, total } => {
+                        if read != total {
+                            // Messages outside chunks, or statistics that miscount: the
+                            // chunks' messages were read, the difference is reported.
+                            f(Err(RecordingError::Corrupt {
+                                path: p.path.clone(),
+                                msg_index: base_index + read,
+                                message: format!(
+                                    "summary counts {total} messages, its chunks hold {read}"
+                                ),
+                            }));
+                        }
+                        base_index += read.max(total);
+                        continue;
+                    }
+                    mcap_file::IndexedRead::Failed { read } => done = read,
+                    mcap_file::IndexedRead::Unindexed => {}
                 }
             }
             indexed = false;
@@ -387,23 +405,36 @@ impl Recording {
             stream.part = i;
             stream.end_part = i + 1;
             stream.base_index = base_index;
-            messages.extend(
-                stream
-                    .by_ref()
-                    .filter(|m| m.as_ref().map_or(true, |m| keep(&m.topic, &m.msg_type)))
-                    .map(|m| {
-                        m.map(|m| Message {
-                            data: Cow::Owned(m.data.into_owned()),
-                            ..m
-                        })
-                    }),
-            );
+            let first_new = base_index + done;
+            for m in stream.by_ref() {
+                match m {
+                    Ok(m) if m.msg_index < first_new => {}
+                    Ok(m) if keep(&m.topic, &m.msg_type) => f(Ok(m)),
+                    Ok(_) => {}
+                    Err(e) => f(Err(e)),
+                }
+            }
             // A fatal error ends the whole stream, as in `messages`.
             if stream.stats.truncated {
                 break;
             }
             base_index = stream.base_index;
         }
+        indexed
+    }
+
+    /// [`Recording::for_each_kept`], collected (owned): for tests and small recordings.
+    pub fn messages_kept(
+        &self,
+        keep: &(dyn Fn(&str, &str) -> bool + Sync),
+    ) -> Result<KeptMessages, RecordingError> {
+        let mut messages = Vec::new();
+        let indexed = self.for_each_kept(keep, &mut |m| {
+            messages.push(m.map(|m| Message {
+                data: Cow::Owned(m.data.into_owned()),
+                ..m
+            }))
+        });
         Ok(KeptMessages { messages, indexed })
     }
 

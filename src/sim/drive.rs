@@ -169,16 +169,34 @@ impl Pose {
     pub fn pitch(&self) -> f64 {
         (-self.r[2][0]).asin()
     }
-    /// Unit quaternion (x, y, z, w).
+    /// Unit quaternion (x, y, z, w), from the largest of w, x, y, z (Shepperd): from w
+    /// alone, headings near ±180° (w near 0) gave quaternions far from unit.
     pub fn quaternion(&self) -> [f64; 4] {
         let r = &self.r;
-        let w = (1.0 + r[0][0] + r[1][1] + r[2][2]).max(1e-12).sqrt() / 2.0;
-        [
-            (r[2][1] - r[1][2]) / (4.0 * w),
-            (r[0][2] - r[2][0]) / (4.0 * w),
-            (r[1][0] - r[0][1]) / (4.0 * w),
-            w,
-        ]
+        if r[0][0] + r[1][1] + r[2][2] > 0.0 {
+            let w = (1.0 + r[0][0] + r[1][1] + r[2][2]).sqrt() / 2.0;
+            return [
+                (r[2][1] - r[1][2]) / (4.0 * w),
+                (r[0][2] - r[2][0]) / (4.0 * w),
+                (r[1][0] - r[0][1]) / (4.0 * w),
+                w,
+            ];
+        }
+        let i = if r[0][0] >= r[1][1] && r[0][0] >= r[2][2] {
+            0
+        } else if r[1][1] >= r[2][2] {
+            1
+        } else {
+            2
+        };
+        let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+        let s = (1.0 + r[i][i] - r[j][j] - r[k][k]).sqrt() * 2.0;
+        let mut q = [0.0; 4];
+        q[i] = 0.25 * s;
+        q[j] = (r[j][i] + r[i][j]) / s;
+        q[k] = (r[k][i] + r[i][k]) / s;
+        q[3] = (r[k][j] - r[j][k]) / s;
+        q
     }
 }
 
@@ -494,4 +512,45 @@ impl Sweep {
 
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pose;
+
+    /// Rotation of `q` (x, y, z, w) applied to `v`, from the quaternion alone.
+    fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+        let [x, y, z, w] = q;
+        let t = [
+            2.0 * (y * v[2] - z * v[1]),
+            2.0 * (z * v[0] - x * v[2]),
+            2.0 * (x * v[1] - y * v[0]),
+        ];
+        [
+            v[0] + w * t[0] + (y * t[2] - z * t[1]),
+            v[1] + w * t[1] + (z * t[0] - x * t[2]),
+            v[2] + w * t[2] + (x * t[1] - y * t[0]),
+        ]
+    }
+
+    #[test]
+    fn quaternion_is_unit_and_rotates_as_the_matrix_at_every_heading() {
+        for roll in [0.0, 0.3, -2.9] {
+            for pitch in [0.0, -0.05, 0.7] {
+                for k in -1800..=1800 {
+                    let yaw = (k as f64 / 10.0).to_radians();
+                    let p = Pose::from_rpy(roll, pitch, yaw, [0.0; 3]);
+                    let q = p.quaternion();
+                    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    assert!((n - 1.0).abs() < 1e-12, "yaw {yaw}: |q| = {n}");
+                    for v in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] {
+                        let (a, b) = (rotate(q, v), p.rot(v));
+                        for i in 0..3 {
+                            assert!((a[i] - b[i]).abs() < 1e-12, "yaw {yaw}: {a:?} vs {b:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
