@@ -121,6 +121,10 @@ impl McapPart {
             base_index,
             next_index: 0,
             names: BTreeMap::new(),
+            counted: mcap::Summary::read(&self.map)
+                .ok()
+                .flatten()
+                .and_then(|s| s.stats.map(|st| st.message_count)),
         }
     }
 }
@@ -611,6 +615,10 @@ pub(crate) struct McapMessages<'a> {
     next_index: u64,
     /// Interned (topic, type) per channel id: bounded by the number of channels.
     names: BTreeMap<u16, (Arc<str>, Arc<str>)>,
+    /// The summary statistics' message count, compared once the stream ends: a record the
+    /// linear reader cannot take for a chunk or a message (a damaged opcode reads as a
+    /// record of a later MCAP version, which readers must skip) hides its messages.
+    counted: Option<u64>,
 }
 
 impl McapMessages<'_> {
@@ -626,7 +634,21 @@ impl<'a> Iterator for McapMessages<'a> {
         loop {
             let stream = self.stream.as_mut()?;
             let msg_index = self.base_index + self.next_index;
-            let m = match stream.next()? {
+            let Some(next) = stream.next() else {
+                self.stream = None;
+                let counted = self.counted.filter(|&n| n > self.next_index)?;
+                return Some(Err(RecordingError::Corrupt {
+                    path: self.path.to_string(),
+                    msg_index,
+                    message: format!(
+                        "the summary counts {counted} messages, the file's records hold {}: \
+                         {} lost in records that do not read as chunks or messages",
+                        self.next_index,
+                        counted - self.next_index
+                    ),
+                }));
+            };
+            let m = match next {
                 Ok(m) => m,
                 Err(mcap::McapError::UnknownChannel(seq, channel)) => {
                     self.next_index += 1;
@@ -825,6 +847,37 @@ mod tests {
         assert!(want.iter().any(Result::is_err));
         assert_eq!(got, want);
         let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn a_chunk_hidden_by_a_damaged_opcode_is_counted_by_the_stream() {
+        let (tmp, part) = small_chunks(true);
+        let mut chunks = mcap::Summary::read(&part.map)
+            .unwrap()
+            .unwrap()
+            .chunk_indexes;
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let sound = part.messages(None, 0).count();
+        assert_eq!(sound, 280, "a sound file ends without an error");
+        drop(part);
+        let mut bytes = std::fs::read(tmp.path()).unwrap();
+        // Opcode 0x7f is no record this MCAP version defines: linear readers skip it.
+        bytes[chunks[10].chunk_start_offset as usize] = 0x7f;
+        std::fs::write(tmp.path(), &bytes).unwrap();
+        let part = McapPart::open(tmp.path(), tmp.reopen().unwrap()).unwrap();
+        let items: Vec<_> = part.messages(None, 0).collect();
+        let read = items.iter().filter(|m| m.is_ok()).count();
+        assert!(read < 280, "the hidden chunk's messages are not read");
+        let errors: Vec<String> = items
+            .iter()
+            .filter_map(|m| m.as_ref().err().map(|e| e.to_string()))
+            .collect();
+        assert_eq!(errors.len(), 1, "{errors:?}");
+        assert!(
+            errors[0].contains(&format!("{} lost", 280 - read)),
+            "{}",
+            errors[0]
+        );
     }
 
     #[test]
