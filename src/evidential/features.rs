@@ -255,9 +255,379 @@ impl View<'_> {
     }
 }
 
+/// Per pixel, the lowest `values` entry over the valid pixels of the (2h+1)×(2w+1) window
+/// around it (columns wrapping, rows clipped; +∞ where none is valid): the minima along the
+/// rows first, then across them. Minima are exact, so this equals the pixel-by-pixel window.
+fn window_min(v: &View<'_>, values: &[f64], h: usize, w: usize) -> Vec<f64> {
+    let (rows, cols) = (v.rows, v.cols);
+    let masked: Vec<f64> = (0..rows * cols)
+        .map(|i| {
+            if v.valid(i / cols, i % cols) {
+                values[i]
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect();
+    let mut along = vec![f64::INFINITY; rows * cols];
+    let span = 2 * w + 1;
+    // The row unrolled from column −w to cols − 1 + w (wrapping), then van Herk / Gil–Werman:
+    // minima of blocks of `span` from their left and from their right; the window at i is
+    // suffix[i] ∧ prefix[i + span − 1].
+    let n = cols + 2 * w;
+    let (mut ext, mut prefix, mut suffix) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for r in 0..rows {
+        let row = &masked[r * cols..][..cols];
+        for (i, e) in ext.iter_mut().enumerate() {
+            *e = row[(i + cols * (w / cols + 1) - w) % cols];
+        }
+        for i in 0..n {
+            prefix[i] = if i % span == 0 {
+                ext[i]
+            } else {
+                prefix[i - 1].min(ext[i])
+            };
+        }
+        for i in (0..n).rev() {
+            suffix[i] = if i % span == span - 1 || i == n - 1 {
+                ext[i]
+            } else {
+                suffix[i + 1].min(ext[i])
+            };
+        }
+        for c in 0..cols {
+            along[r * cols + c] = suffix[c].min(prefix[c + span - 1]);
+        }
+    }
+    let mut out = vec![f64::INFINITY; rows * cols];
+    for r in 0..rows {
+        for rr in r.saturating_sub(h)..(r + h + 1).min(rows) {
+            for c in 0..cols {
+                out[r * cols + c] = out[r * cols + c].min(along[rr * cols + c]);
+            }
+        }
+    }
+    out
+}
+
 /// Features of every valid pixel of a row-major rows × cols × channels range image in the
 /// decoder's channel order (`channels` ≥ 9).
 pub fn compute(
+    set: FeatureSet,
+    image: &[f32],
+    rows: usize,
+    cols: usize,
+    channels: usize,
+) -> Result<PixelFeatures, FeatureError> {
+    let per_row = compute_rows(
+        set,
+        image,
+        rows,
+        cols,
+        channels,
+        &|p: &[usize], v: &[f64]| (p.to_vec(), v.to_vec()),
+    )?;
+    let n: usize = per_row.iter().map(|(p, _)| p.len()).sum();
+    let dim = set.dim();
+    let mut pixels = Vec::with_capacity(n);
+    let mut values = Vec::with_capacity(n * dim);
+    for (p, v) in per_row {
+        pixels.extend(p);
+        values.extend(v);
+    }
+    debug_assert_eq!(values.len(), pixels.len() * dim);
+    Ok(PixelFeatures {
+        dim,
+        pixels,
+        values,
+    })
+}
+
+/// [`compute`] one image row at a time, rows in parallel: `each(pixels, values)` gets a row's
+/// valid pixels (row-major indexes) and their features (pixels.len() × dim), and its results
+/// come back in row order. Consumers that reduce features at once (masses) never hold the
+/// whole image's features.
+pub fn compute_rows<T: Send>(
+    set: FeatureSet,
+    image: &[f32],
+    rows: usize,
+    cols: usize,
+    channels: usize,
+    each: &(dyn Fn(&[usize], &[f64]) -> T + Sync),
+) -> Result<Vec<T>, FeatureError> {
+    if channels < MIN_CHANNELS {
+        return Err(FeatureError::Channels {
+            expected: MIN_CHANNELS,
+            found: channels,
+        });
+    }
+    let expected = rows * cols * channels;
+    if image.len() != expected {
+        return Err(FeatureError::Size {
+            rows,
+            cols,
+            channels,
+            expected,
+            found: image.len(),
+        });
+    }
+    let v = View {
+        image,
+        rows,
+        cols,
+        channels,
+    };
+    let dim = set.dim();
+    // Per-column extremes: the lowest return of a column is usually the ground next to the car,
+    // the farthest one bounds how far the ground is seen along that azimuth.
+    let mut col_min_z = vec![f64::INFINITY; cols];
+    let mut col_max_lnr = vec![f64::NEG_INFINITY; cols];
+    // The same lowest point from the spherical channels: r·sin(elevation).
+    let mut col_min_h = vec![f64::INFINITY; cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            if v.valid(r, c) {
+                col_min_z[c] = col_min_z[c].min(v.at(r, c, Z));
+                col_max_lnr[c] = col_max_lnr[c].max(v.at(r, c, RANGE).max(1e-3).ln());
+                col_min_h[c] =
+                    col_min_h[c].min(v.at(r, c, RANGE) * v.at(r, c, ELEVATION).to_radians().sin());
+            }
+        }
+    }
+    // Per-pixel values read by the windows, computed once each (not once per window that
+    // holds the pixel), and the lowest valid value of each 3×31 window.
+    let plane = |f: &dyn Fn(usize, usize) -> f64| -> Vec<f64> {
+        (0..rows * cols).map(|i| f(i / cols, i % cols)).collect()
+    };
+    let (zp, rhop, lnrp, vertp, lo31) = match set {
+        FeatureSet::Cartesian => {
+            let zp = plane(&|r, c| v.at(r, c, Z));
+            let lo = window_min(&v, &zp, 1, 15);
+            (
+                zp,
+                plane(&|r, c| v.at(r, c, X).hypot(v.at(r, c, Y))),
+                Vec::new(),
+                Vec::new(),
+                lo,
+            )
+        }
+        FeatureSet::Spherical => {
+            let vert = plane(&|r, c| v.at(r, c, RANGE) * v.at(r, c, ELEVATION).to_radians().sin());
+            let lo = window_min(&v, &vert, 1, 15);
+            (
+                Vec::new(),
+                Vec::new(),
+                plane(&|r, c| v.at(r, c, RANGE).max(1e-3).ln()),
+                vert,
+                lo,
+            )
+        }
+        FeatureSet::Intensity => (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()),
+    };
+    let z = |r: usize, c: usize| zp[r * cols + c];
+    let rho = |r: usize, c: usize| rhop[r * cols + c];
+    let lnr = |r: usize, c: usize| lnrp[r * cols + c];
+    let inten = |r: usize, c: usize| v.at(r, c, INTENSITY);
+    // One row at a time, rows in parallel: a row's features depend on the image only.
+    let row = |r: usize| -> T {
+        let mut pixels = Vec::new();
+        let mut values = Vec::with_capacity(cols * dim);
+        for c in 0..cols {
+            if !v.valid(r, c) {
+                continue;
+            }
+            pixels.push(r * cols + c);
+            match set {
+                FeatureSet::Cartesian => {
+                    let (x, y, zc) = (v.at(r, c, X), v.at(r, c, Y), z(r, c));
+                    let d = [
+                        v.diff(r, c, -1, 0, &z),
+                        v.diff(r, c, 1, 0, &z),
+                        v.diff(r, c, 0, -1, &z),
+                        v.diff(r, c, 0, 1, &z),
+                    ];
+                    let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    let (_, z_std, _, _) = v.window(r, c, 1, 1, &z);
+                    // |Δz| / |Δρ| to the lasers above and below: ~0 on flat ground, large on
+                    // walls, curbs and vehicles; 5 cm floor keeps it finite.
+                    let slope = |dr: isize| match v.neighbour(r, c, dr, 0) {
+                        Some((rr, cc)) => ((zc - z(rr, cc)).abs()
+                            / ((rho(r, c) - rho(rr, cc)).abs() + 0.05))
+                            .ln_1p(),
+                        None => 0.0,
+                    };
+                    values.extend_from_slice(&[
+                        x,
+                        y,
+                        y.abs(),
+                        zc,
+                        zc * zc,
+                        rho(r, c).max(1e-3).ln(),
+                        d[0],
+                        d[1],
+                        d[2],
+                        d[3],
+                        max_abs,
+                        z_std,
+                        zc - col_min_z[c],
+                        slope(-1),
+                        slope(1),
+                    ]);
+                    // Hinges of the height above the column's lowest return and logs of the
+                    // roughness: a linear model can then draw the narrow road band (asphalt
+                    // just above the lowest return, curbs and sidewalks a little higher).
+                    let above = zc - col_min_z[c];
+                    values.extend_from_slice(&[
+                        col_min_z[c],
+                        (above - 0.05).max(0.0),
+                        (above - 0.1).max(0.0),
+                        (above - 0.2).max(0.0),
+                        (above - 0.5).max(0.0),
+                        (z_std + 0.005).ln(),
+                        (max_abs + 0.005).ln(),
+                    ]);
+                    // Height above the lowest return within ±3° and the lasers above and below:
+                    // a local ground reference where the column minimum (near the car) is far
+                    // away or the terrain slopes; asphalt sits at it, curbs and sidewalks above.
+                    let local = zc - lo31[r * cols + c];
+                    values.extend_from_slice(&[
+                        local,
+                        (local - 0.05).max(0.0),
+                        (local - 0.1).max(0.0),
+                    ]);
+                }
+                FeatureSet::Spherical => {
+                    let az = v.at(r, c, AZIMUTH).to_radians();
+                    let el = v.at(r, c, ELEVATION).to_radians();
+                    let range = v.at(r, c, RANGE);
+                    let d = [
+                        v.diff(r, c, -1, 0, &lnr),
+                        v.diff(r, c, 1, 0, &lnr),
+                        v.diff(r, c, 0, -1, &lnr),
+                        v.diff(r, c, 0, 1, &lnr),
+                    ];
+                    let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    let (_, s, _, _) = v.window(r, c, 1, 1, &lnr);
+                    // Vertical offset r·sin(e) of this return and of a ring neighbour, over
+                    // the range: the angle between the two returns seen from the lower one
+                    // (≈ 0 on flat ground, large on walls and vehicles).
+                    let vert = |rr: usize, cc: usize| vertp[rr * cols + cc];
+                    let flat = |dr: isize| match v.neighbour(r, c, dr, 0) {
+                        Some((rr, cc)) => ((vert(r, c) - vert(rr, cc))
+                            / (range - v.at(rr, cc, RANGE)).abs().max(0.05))
+                        .abs()
+                        .ln_1p(),
+                        None => 0.0,
+                    };
+                    let h = range * el.sin();
+                    values.extend_from_slice(&[
+                        lnr(r, c),
+                        az.sin(),
+                        az.cos(),
+                        v.at(r, c, ELEVATION),
+                        h,
+                        h * h,
+                        (range * el.cos()).max(1e-3).ln(),
+                        d[0],
+                        d[1],
+                        d[2],
+                        d[3],
+                        max_abs,
+                        s,
+                        lnr(r, c) - col_max_lnr[c],
+                        flat(-1),
+                        flat(1),
+                    ]);
+                    let above = h - col_min_h[c];
+                    values.extend_from_slice(&[
+                        (above - 0.05).max(0.0),
+                        (above - 0.1).max(0.0),
+                        (above - 0.2).max(0.0),
+                        (above - 0.5).max(0.0),
+                        (s + 1e-4).ln(),
+                        (max_abs + 1e-4).ln(),
+                    ]);
+                    let local = h - lo31[r * cols + c];
+                    values.extend_from_slice(&[
+                        local,
+                        (local - 0.05).max(0.0),
+                        (local - 0.1).max(0.0),
+                    ]);
+                }
+                FeatureSet::Intensity => {
+                    let i = inten(r, c);
+                    let e = v.at(r, c, ELEVATION);
+                    let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, &inten);
+                    let (m9, _, _, _) = v.window(r, c, 0, 4, &inten);
+                    // Lane markings are bright spots on dark asphalt: the darkest return of a
+                    // wider window still says "asphalt" on a marking.
+                    let (m39, _, lo39, _) = v.window(r, c, 1, 4, &inten);
+                    let li = i.max(0.0).ln_1p();
+                    let llo39 = lo39.max(0.0).ln_1p();
+                    let bright_on_dark = (li - 16f64.ln()).max(0.0) * (7f64.ln() - llo39).max(0.0);
+                    values.extend_from_slice(&[
+                        i,
+                        i.max(0.0).ln_1p(),
+                        e,
+                        e * e,
+                        e * e * e,
+                        v.diff(r, c, -1, 0, &inten),
+                        v.diff(r, c, 1, 0, &inten),
+                        v.diff(r, c, 0, -1, &inten),
+                        v.diff(r, c, 0, 1, &inten),
+                        m3,
+                        s3,
+                        m9,
+                        lo3,
+                        hi3,
+                        lo39,
+                        lo39.max(0.0).ln_1p(),
+                        m39,
+                        m39.max(0.0).ln_1p(),
+                        // Log contrast to the darkest neighbour: high on a marking (bright on
+                        // dark), ~0 inside a uniformly bright wall or vegetation.
+                        i.max(0.0).ln_1p() - lo3.max(0.0).ln_1p(),
+                        i.max(0.0).ln_1p() - lo39.max(0.0).ln_1p(),
+                        (i - 10.0).max(0.0),
+                        (i - 20.0).max(0.0),
+                        // Interactions: what an intensity means depends on the laser (the
+                        // elevation sets range and incidence on the ground) and on the dark
+                        // neighbourhood.
+                        li * e,
+                        (li - llo39) * e,
+                        llo39 * e,
+                        li * llo39,
+                        // Paint: a bright return (> 15) whose 3×9 neighbourhood reaches asphalt
+                        // darkness (< 6), seen by a laser below the horizon.
+                        bright_on_dark,
+                        bright_on_dark * (-e).max(0.0) / 10.0,
+                    ]);
+                    // Stripe: darker on both sides along the ring (a marking on asphalt), unlike
+                    // an edge (curb or sidewalk next to asphalt) that is dark on one side only.
+                    // The brighter of the two sides' minima, capped by the centre; a side
+                    // without valid returns counts as the centre.
+                    let side = |sign: isize| {
+                        (1..=4isize)
+                            .filter_map(|k| v.neighbour(r, c, 0, sign * k))
+                            .map(|(rr, cc)| inten(rr, cc))
+                            .fold(i, f64::min)
+                    };
+                    let two_sided = side(-1).max(side(1)).min(i);
+                    let lts = two_sided.max(0.0).ln_1p();
+                    values.extend_from_slice(&[lts, li - lts, (li - lts) * e]);
+                }
+            }
+        }
+        each(&pixels, &values)
+    };
+    use rayon::prelude::*;
+    Ok((0..rows).into_par_iter().map(row).collect())
+}
+
+#[cfg(test)]
+/// The features as first written, straight from their definitions (every window read
+/// pixel by pixel): the oracle the faster [`compute`] must match bit for bit.
+fn compute_reference(
     set: FeatureSet,
     image: &[f32],
     rows: usize,
@@ -571,6 +941,71 @@ mod tests {
         let i = fi.pixels.iter().position(|&p| p == 5).unwrap();
         let p = &fi.values[i * fi.dim..][..fi.dim];
         assert_eq!((p[0], p[7], p[8], p[9]), (11.0, 1.0, -1.0, 11.0));
+    }
+
+    /// A 32×1800 image like a VLP-32C scan over a flat road with boxes and walls, a tenth of
+    /// its pixels invalid, values from a fixed pseudo-random sequence.
+    fn scan_like(rows: usize, cols: usize) -> Vec<f32> {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let ch = 9;
+        let mut img = vec![0f32; rows * cols * ch];
+        for r in 0..rows {
+            let el = -25.0 + 40.0 * r as f64 / rows.max(2) as f64;
+            for c in 0..cols {
+                let az = 360.0 * c as f64 / cols as f64;
+                let base = if el < -1.0 {
+                    1.9 / (-el).to_radians().sin()
+                } else {
+                    45.0
+                };
+                let range = (base * (0.7 + 0.6 * rnd())).min(120.0);
+                let (e, a) = (el.to_radians(), az.to_radians());
+                let p = &mut img[(r * cols + c) * ch..][..ch];
+                p[..8].copy_from_slice(&[
+                    (range * e.cos() * a.cos()) as f32,
+                    (range * e.cos() * a.sin()) as f32,
+                    (range * e.sin()) as f32,
+                    (rnd() * 60.0) as f32,
+                    range as f32,
+                    az as f32,
+                    el as f32,
+                    if rnd() < 0.1 { 0.0 } else { 1.0 },
+                ]);
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn features_equal_the_pixel_by_pixel_definitions_bit_for_bit() {
+        // Full width, and narrow images whose 31-column windows wrap onto themselves.
+        for (rows, cols) in [(32, 1800), (3, 20), (2, 7), (1, 1)] {
+            let img = scan_like(rows, cols);
+            for set in FeatureSet::ALL {
+                let fast = compute(set, &img, rows, cols, 9).unwrap();
+                let reference = compute_reference(set, &img, rows, cols, 9).unwrap();
+                assert_eq!(fast.pixels, reference.pixels, "{set:?} {rows}×{cols}");
+                let same = fast
+                    .values
+                    .iter()
+                    .zip(&reference.values)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "{set:?} {rows}×{cols}: values differ");
+            }
+        }
+        let (img, rows, cols, ch) = image();
+        for set in FeatureSet::ALL {
+            assert_eq!(
+                compute(set, &img, rows, cols, ch).unwrap(),
+                compute_reference(set, &img, rows, cols, ch).unwrap()
+            );
+        }
     }
 
     #[test]

@@ -39,15 +39,29 @@ impl MassSource for GlrModel {
 
     fn masses(&self, image: &[f32], rows: usize, cols: usize, channels: usize) -> Vec<Mass> {
         let mut out = vec![Mass::VACUOUS; rows * cols];
-        let f = match features::compute(self.features, image, rows, cols, channels) {
-            Ok(f) => f,
-            Err(e) => {
-                log::warn!("{} classifier: {e}; all masses vacuous", self.name());
-                return out;
+        let dim = self.features.dim();
+        // Masses row by row as the features come: the image's features are never held whole.
+        let per_row = features::compute_rows(
+            self.features,
+            image,
+            rows,
+            cols,
+            channels,
+            &|pixels: &[usize], values: &[f64]| -> Vec<(usize, Mass)> {
+                pixels
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &pix)| (pix, self.mass(&values[k * dim..][..dim]).0))
+                    .collect()
+            },
+        );
+        match per_row {
+            Ok(rows) => {
+                for (pix, m) in rows.into_iter().flatten() {
+                    out[pix] = m;
+                }
             }
-        };
-        for (k, &pix) in f.pixels.iter().enumerate() {
-            out[pix] = self.mass(&f.values[k * f.dim..][..f.dim]).0;
+            Err(e) => log::warn!("{} classifier: {e}; all masses vacuous", self.name()),
         }
         out
     }
