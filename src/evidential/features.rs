@@ -206,7 +206,17 @@ impl View<'_> {
         if rr < 0 || rr >= self.rows as isize {
             return None;
         }
-        let cc = (c as isize + dc).rem_euclid(self.cols as isize) as usize;
+        let (cols, cc) = (self.cols as isize, c as isize + dc);
+        // The same column as rem_euclid, without a division for the usual one-wrap case.
+        let cc = if cc >= 0 && cc < cols {
+            cc
+        } else if cc < 0 && cc >= -cols {
+            cc + cols
+        } else if cc >= cols && cc < 2 * cols {
+            cc - cols
+        } else {
+            cc.rem_euclid(cols)
+        } as usize;
         let rr = rr as usize;
         self.valid(rr, cc).then_some((rr, cc))
     }
@@ -218,7 +228,7 @@ impl View<'_> {
         c: usize,
         dr: isize,
         dc: isize,
-        value: &dyn Fn(usize, usize) -> f64,
+        value: impl Fn(usize, usize) -> f64,
     ) -> f64 {
         match self.neighbour(r, c, dr, dc) {
             Some((rr, cc)) => value(r, c) - value(rr, cc),
@@ -232,7 +242,7 @@ impl View<'_> {
         c: usize,
         h: isize,
         w: isize,
-        value: &dyn Fn(usize, usize) -> f64,
+        value: impl Fn(usize, usize) -> f64,
     ) -> (f64, f64, f64, f64) {
         let (mut n, mut s, mut s2) = (0.0, 0.0, 0.0);
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -567,7 +577,7 @@ pub fn compute_rows<T: Send>(
                     let bright_on_dark = (li - 16f64.ln()).max(0.0) * (7f64.ln() - llo39).max(0.0);
                     values.extend_from_slice(&[
                         i,
-                        i.max(0.0).ln_1p(),
+                        li,
                         e,
                         e * e,
                         e * e * e,
@@ -581,13 +591,13 @@ pub fn compute_rows<T: Send>(
                         lo3,
                         hi3,
                         lo39,
-                        lo39.max(0.0).ln_1p(),
+                        llo39,
                         m39,
                         m39.max(0.0).ln_1p(),
                         // Log contrast to the darkest neighbour: high on a marking (bright on
                         // dark), ~0 inside a uniformly bright wall or vegetation.
-                        i.max(0.0).ln_1p() - lo3.max(0.0).ln_1p(),
-                        i.max(0.0).ln_1p() - lo39.max(0.0).ln_1p(),
+                        li - lo3.max(0.0).ln_1p(),
+                        li - llo39,
                         (i - 10.0).max(0.0),
                         (i - 20.0).max(0.0),
                         // Interactions: what an intensity means depends on the laser (the
