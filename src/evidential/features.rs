@@ -451,13 +451,13 @@ pub fn compute_rows<T: Send>(
                 FeatureSet::Cartesian => {
                     let (x, y, zc) = (v.at(r, c, X), v.at(r, c, Y), z(r, c));
                     let d = [
-                        v.diff(r, c, -1, 0, &z),
-                        v.diff(r, c, 1, 0, &z),
-                        v.diff(r, c, 0, -1, &z),
-                        v.diff(r, c, 0, 1, &z),
+                        v.diff(r, c, -1, 0, z),
+                        v.diff(r, c, 1, 0, z),
+                        v.diff(r, c, 0, -1, z),
+                        v.diff(r, c, 0, 1, z),
                     ];
                     let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                    let (_, z_std, _, _) = v.window(r, c, 1, 1, &z);
+                    let (_, z_std, _, _) = v.window(r, c, 1, 1, z);
                     // |Δz| / |Δρ| to the lasers above and below: ~0 on flat ground, large on
                     // walls, curbs and vehicles; 5 cm floor keeps it finite.
                     let slope = |dr: isize| match v.neighbour(r, c, dr, 0) {
@@ -511,13 +511,13 @@ pub fn compute_rows<T: Send>(
                     let el = v.at(r, c, ELEVATION).to_radians();
                     let range = v.at(r, c, RANGE);
                     let d = [
-                        v.diff(r, c, -1, 0, &lnr),
-                        v.diff(r, c, 1, 0, &lnr),
-                        v.diff(r, c, 0, -1, &lnr),
-                        v.diff(r, c, 0, 1, &lnr),
+                        v.diff(r, c, -1, 0, lnr),
+                        v.diff(r, c, 1, 0, lnr),
+                        v.diff(r, c, 0, -1, lnr),
+                        v.diff(r, c, 0, 1, lnr),
                     ];
                     let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                    let (_, s, _, _) = v.window(r, c, 1, 1, &lnr);
+                    let (_, s, _, _) = v.window(r, c, 1, 1, lnr);
                     // Vertical offset r·sin(e) of this return and of a ring neighbour, over
                     // the range: the angle between the two returns seen from the lower one
                     // (≈ 0 on flat ground, large on walls and vehicles).
@@ -567,11 +567,11 @@ pub fn compute_rows<T: Send>(
                 FeatureSet::Intensity => {
                     let i = inten(r, c);
                     let e = v.at(r, c, ELEVATION);
-                    let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, &inten);
-                    let (m9, _, _, _) = v.window(r, c, 0, 4, &inten);
+                    let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, inten);
+                    let (m9, _, _, _) = v.window(r, c, 0, 4, inten);
                     // Lane markings are bright spots on dark asphalt: the darkest return of a
                     // wider window still says "asphalt" on a marking.
-                    let (m39, _, lo39, _) = v.window(r, c, 1, 4, &inten);
+                    let (m39, _, lo39, _) = v.window(r, c, 1, 4, inten);
                     let li = i.max(0.0).ln_1p();
                     let llo39 = lo39.max(0.0).ln_1p();
                     let bright_on_dark = (li - 16f64.ln()).max(0.0) * (7f64.ln() - llo39).max(0.0);
@@ -581,10 +581,10 @@ pub fn compute_rows<T: Send>(
                         e,
                         e * e,
                         e * e * e,
-                        v.diff(r, c, -1, 0, &inten),
-                        v.diff(r, c, 1, 0, &inten),
-                        v.diff(r, c, 0, -1, &inten),
-                        v.diff(r, c, 0, 1, &inten),
+                        v.diff(r, c, -1, 0, inten),
+                        v.diff(r, c, 1, 0, inten),
+                        v.diff(r, c, 0, -1, inten),
+                        v.diff(r, c, 0, 1, inten),
                         m3,
                         s3,
                         m9,
@@ -699,13 +699,13 @@ fn compute_reference(
                 FeatureSet::Cartesian => {
                     let (x, y, zc) = (v.at(r, c, X), v.at(r, c, Y), z(r, c));
                     let d = [
-                        v.diff(r, c, -1, 0, &z),
-                        v.diff(r, c, 1, 0, &z),
-                        v.diff(r, c, 0, -1, &z),
-                        v.diff(r, c, 0, 1, &z),
+                        v.diff(r, c, -1, 0, z),
+                        v.diff(r, c, 1, 0, z),
+                        v.diff(r, c, 0, -1, z),
+                        v.diff(r, c, 0, 1, z),
                     ];
                     let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                    let (_, z_std, _, _) = v.window(r, c, 1, 1, &z);
+                    let (_, z_std, _, _) = v.window(r, c, 1, 1, z);
                     // |Δz| / |Δρ| to the lasers above and below: ~0 on flat ground, large on
                     // walls, curbs and vehicles; 5 cm floor keeps it finite.
                     let slope = |dr: isize| match v.neighbour(r, c, dr, 0) {
@@ -747,7 +747,7 @@ fn compute_reference(
                     // Height above the lowest return within ±3° and the lasers above and below:
                     // a local ground reference where the column minimum (near the car) is far
                     // away or the terrain slopes; asphalt sits at it, curbs and sidewalks above.
-                    let (_, _, lo, _) = v.window(r, c, 1, 15, &z);
+                    let (_, _, lo, _) = v.window(r, c, 1, 15, z);
                     let local = zc - lo;
                     values.extend_from_slice(&[
                         local,
@@ -760,13 +760,13 @@ fn compute_reference(
                     let el = v.at(r, c, ELEVATION).to_radians();
                     let range = v.at(r, c, RANGE);
                     let d = [
-                        v.diff(r, c, -1, 0, &lnr),
-                        v.diff(r, c, 1, 0, &lnr),
-                        v.diff(r, c, 0, -1, &lnr),
-                        v.diff(r, c, 0, 1, &lnr),
+                        v.diff(r, c, -1, 0, lnr),
+                        v.diff(r, c, 1, 0, lnr),
+                        v.diff(r, c, 0, -1, lnr),
+                        v.diff(r, c, 0, 1, lnr),
                     ];
                     let max_abs = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                    let (_, s, _, _) = v.window(r, c, 1, 1, &lnr);
+                    let (_, s, _, _) = v.window(r, c, 1, 1, lnr);
                     // Vertical offset r·sin(e) of this return and of a ring neighbour, over
                     // the range: the angle between the two returns seen from the lower one
                     // (≈ 0 on flat ground, large on walls and vehicles).
@@ -808,7 +808,7 @@ fn compute_reference(
                         (s + 1e-4).ln(),
                         (max_abs + 1e-4).ln(),
                     ]);
-                    let (_, _, lo, _) = v.window(r, c, 1, 15, &vert);
+                    let (_, _, lo, _) = v.window(r, c, 1, 15, vert);
                     let local = h - lo;
                     values.extend_from_slice(&[
                         local,
@@ -819,11 +819,11 @@ fn compute_reference(
                 FeatureSet::Intensity => {
                     let i = inten(r, c);
                     let e = v.at(r, c, ELEVATION);
-                    let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, &inten);
-                    let (m9, _, _, _) = v.window(r, c, 0, 4, &inten);
+                    let (m3, s3, lo3, hi3) = v.window(r, c, 1, 1, inten);
+                    let (m9, _, _, _) = v.window(r, c, 0, 4, inten);
                     // Lane markings are bright spots on dark asphalt: the darkest return of a
                     // wider window still says "asphalt" on a marking.
-                    let (m39, _, lo39, _) = v.window(r, c, 1, 4, &inten);
+                    let (m39, _, lo39, _) = v.window(r, c, 1, 4, inten);
                     let li = i.max(0.0).ln_1p();
                     let llo39 = lo39.max(0.0).ln_1p();
                     let bright_on_dark = (li - 16f64.ln()).max(0.0) * (7f64.ln() - llo39).max(0.0);
@@ -833,10 +833,10 @@ fn compute_reference(
                         e,
                         e * e,
                         e * e * e,
-                        v.diff(r, c, -1, 0, &inten),
-                        v.diff(r, c, 1, 0, &inten),
-                        v.diff(r, c, 0, -1, &inten),
-                        v.diff(r, c, 0, 1, &inten),
+                        v.diff(r, c, -1, 0, inten),
+                        v.diff(r, c, 1, 0, inten),
+                        v.diff(r, c, 0, -1, inten),
+                        v.diff(r, c, 0, 1, inten),
                         m3,
                         s3,
                         m9,
