@@ -76,8 +76,15 @@ fn build(path: &std::path::Path, data: &[u8]) -> rusqlite::Result<()> {
         let k = b.u8().unwrap_or(0) as usize;
         let name = Value::Text(NAMES[k % 4].into());
         let ty = Value::Text(TYPES[(k >> 2) % 4].into());
-        let idv = if k & 0x80 != 0 { b.value(id, 4) } else { Value::Integer(id) };
-        conn.execute("INSERT INTO topics(id, name, type) VALUES (?1, ?2, ?3)", (idv, name, ty))?;
+        let idv = if k & 0x80 != 0 {
+            b.value(id, 4)
+        } else {
+            Value::Integer(id)
+        };
+        conn.execute(
+            "INSERT INTO topics(id, name, type) VALUES (?1, ?2, ?3)",
+            (idv, name, ty),
+        )?;
     }
     if schema == 2 {
         return Ok(());

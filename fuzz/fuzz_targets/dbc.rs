@@ -56,7 +56,10 @@ fuzz_target!(|data: &[u8]| {
     std::fs::write(path, data).expect("scratch file");
     let found = declared(&text);
     let (a, b) = match found.as_slice() {
-        [] => ((0, "SPEED".into(), "SPEED".into()), (0, "KINEMATICS".into(), "YAW_RATE".into())),
+        [] => (
+            (0, "SPEED".into(), "SPEED".into()),
+            (0, "KINEMATICS".into(), "YAW_RATE".into()),
+        ),
         [a] => (a.clone(), a.clone()),
         [a, b, ..] => (a.clone(), b.clone()),
     };

@@ -21,7 +21,11 @@ fn folder() -> &'static PathBuf {
         let dir = base.join(format!("labeler-fuzz-drive-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("drive folder");
         std::fs::write(dir.join("lidar.pcap"), [0xd4, 0xc3, 0xb2, 0xa1]).unwrap();
-        std::fs::write(dir.join("gnss.nmea"), "$GPGGA,000000.00,0000.0000,N,00000.0000,E,1,8,1.0,0.0,M,0.0,M,,*4F\n").unwrap();
+        std::fs::write(
+            dir.join("gnss.nmea"),
+            "$GPGGA,000000.00,0000.0000,N,00000.0000,E,1,8,1.0,0.0,M,0.0,M,,*4F\n",
+        )
+        .unwrap();
         std::fs::write(dir.join("can.log"), "(1.000000) can0 123#00\n").unwrap();
         std::fs::write(dir.join("car.dbc"), "VERSION \"\"\n").unwrap();
         dir

@@ -25,12 +25,24 @@ fuzz_target!(|data: &[u8]| {
     let opts = CloudOptions {
         sensor: None,
         cols: 2048,
-        spherical: SphericalParams { rows: 64, fov_up_deg: 3.0, fov_down_deg: -25.0 },
+        spherical: SphericalParams {
+            rows: 64,
+            fov_up_deg: 3.0,
+            fov_down_deg: -25.0,
+        },
         sensor_height_m: 1.73,
     };
     for method in [Method::Chu, Method::Patchwork] {
         let mut state = PatchworkState::new(&cfg.patchwork);
-        let (flags, _) = segment_cloud(&cfg, method, &xyz, Some(&remission), None, &opts, &mut state);
+        let (flags, _) = segment_cloud(
+            &cfg,
+            method,
+            &xyz,
+            Some(&remission),
+            None,
+            &opts,
+            &mut state,
+        );
         assert_eq!(flags.len(), n, "{method:?}");
         let tally = Tally::of(&xyz, &labels, &flags);
         let _ = tally.report();

@@ -19,7 +19,9 @@ fuzz_target!(|data: &[u8]| {
         for k in 0..road.sections.len().min(8) {
             let stations = road.tessellate(k);
             assert!(!stations.is_empty());
-            assert!(stations.windows(2).all(|w| w[0].0 <= w[1].0 || w[1].0.is_nan()));
+            assert!(stations
+                .windows(2)
+                .all(|w| w[0].0 <= w[1].0 || w[1].0.is_nan()));
         }
         let _ = opendrive::lane_polygons(road);
     }

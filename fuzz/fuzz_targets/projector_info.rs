@@ -11,8 +11,17 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     let frame = LocalFrame::new(info);
-    for (x, y, code) in [(0.0, 0.0, None), (1234.5, -678.9, None), (50_000.0, 50_000.0, Some("54SUE"))] {
-        let p = LocalPoint { x_m: x, y_m: y, ele_m: 0.0, mgrs_code: code.map(str::to_string) };
+    for (x, y, code) in [
+        (0.0, 0.0, None),
+        (1234.5, -678.9, None),
+        (50_000.0, 50_000.0, Some("54SUE")),
+    ] {
+        let p = LocalPoint {
+            x_m: x,
+            y_m: y,
+            ele_m: 0.0,
+            mgrs_code: code.map(str::to_string),
+        };
         if let Ok((lat, lon)) = frame.to_latlon(&p) {
             if lat.is_finite() && lon.is_finite() {
                 assert!((-90.0..=90.0).contains(&lat), "lat {lat}");

@@ -15,7 +15,12 @@ pub fn build(src: &SourceMap) {
         return;
     };
     let [x0, y0, x1, y1] = road.extent_m();
-    let mut pts = vec![[0.0, 0.0], [x0, y0], [x1, y1], [(x0 + x1) / 2.0, (y0 + y1) / 2.0]];
+    let mut pts = vec![
+        [0.0, 0.0],
+        [x0, y0],
+        [x1, y1],
+        [(x0 + x1) / 2.0, (y0 + y1) / 2.0],
+    ];
     pts.retain(|p| p[0].is_finite() && p[1].is_finite());
     let mut out = Vec::new();
     road.query_batch(&pts, &mut out);

@@ -22,9 +22,7 @@ pub fn scratch_dir() -> PathBuf {
 
 fn scratch(ext: &str) -> &'static PathBuf {
     static P: OnceLock<PathBuf> = OnceLock::new();
-    P.get_or_init(|| {
-        scratch_dir().join(format!("labeler-fuzz-{}.{ext}", std::process::id()))
-    })
+    P.get_or_init(|| scratch_dir().join(format!("labeler-fuzz-{}.{ext}", std::process::id())))
 }
 
 /// Write `data`, open it as a recording, run every reader over it. Panics are findings;
@@ -62,7 +60,12 @@ pub fn exercise(data: &[u8], ext: &str) {
     }
     if let Ok(packets) = rec.lidar_packets(None) {
         let model = Model::Vlp16;
-        let asm = ScanAssembler::new(&DecodeConfig::default(), model, false, &Calibration::builtin(model));
+        let asm = ScanAssembler::new(
+            &DecodeConfig::default(),
+            model,
+            false,
+            &Calibration::builtin(model),
+        );
         let mut asm = asm.ok();
         for p in packets.take(MOST).flatten() {
             if let Some(a) = asm.as_mut() {
