@@ -10,6 +10,7 @@ mod cli;
 mod decode_real;
 mod drive_files;
 mod eval_grids;
+mod fuzz_regressions;
 mod gnss_faults;
 mod ground_kitti;
 mod ground_sim;

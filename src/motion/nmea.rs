@@ -314,7 +314,12 @@ fn parse_payload(payload: &str, line_no: usize) -> Result<(String, Option<Line>)
             let m: Option<u32> = f.get(3).and_then(|s| s.parse().ok());
             let y: Option<i64> = f.get(4).and_then(|s| s.parse().ok());
             match (y, m, d) {
-                (Some(y), Some(m), Some(d)) if (1..=12).contains(&m) && (1..=31).contains(&d) => {
+                // Four-digit years, as NMEA writes them (a longer one would overflow the day count).
+                (Some(y), Some(m), Some(d))
+                    if (1000..=9999).contains(&y)
+                        && (1..=12).contains(&m)
+                        && (1..=31).contains(&d) =>
+                {
                     mk(t, None, Some(days_from_civil(y, m, d)))
                 }
                 _ => return Err("ZDA: bad date".into()),
@@ -411,29 +416,44 @@ pub fn parse_nmea(text: &str, path: &str, date_days: Option<i64>) -> Result<Nmea
         if let Some(d) = lines[i].day {
             day = d;
         } else if lines[i].tod_ms + DAY_MS / 2 < lines[i - 1].tod_ms {
-            day += 1;
+            day = day.saturating_add(1);
         } else if lines[i].tod_ms > lines[i - 1].tod_ms + DAY_MS / 2 {
-            day -= 1;
+            day = day.saturating_sub(1);
         }
         days[i] = day;
     }
     day = day0;
     for i in (0..k).rev() {
         if lines[i].tod_ms > lines[i + 1].tod_ms + DAY_MS / 2 {
-            day -= 1;
+            day = day.saturating_sub(1);
         } else if lines[i].tod_ms + DAY_MS / 2 < lines[i + 1].tod_ms {
-            day += 1;
+            day = day.saturating_add(1);
         }
         days[i] = day;
     }
 
+    // ns since 1970 of line `i`; None past i64 (before 1678 or after 2262).
+    let stamp_of = |i: usize| {
+        days[i]
+            .checked_mul(DAY_MS)?
+            .checked_add(lines[i].tod_ms)?
+            .checked_mul(1_000_000)
+    };
     // Epochs: consecutive lines with the same stamp.
     let mut i = 0;
     while i < lines.len() {
-        let stamp_ms = days[i] * DAY_MS + lines[i].tod_ms;
+        let Some(stamp_ns) = stamp_of(i) else {
+            skip(
+                &mut log,
+                "date outside 1678–2262 (ns since 1970 overflow)".into(),
+                lines[i].line,
+            );
+            i += 1;
+            continue;
+        };
         let mut j = i;
         let (mut gga, mut rmc, mut gst, mut hdt, mut vtg) = (None, None, None, None, None);
-        while j < lines.len() && days[j] * DAY_MS + lines[j].tod_ms == stamp_ms {
+        while j < lines.len() && stamp_of(j) == Some(stamp_ns) {
             match lines[j].said {
                 Some(s @ Said::Gga { .. }) => gga = Some((s, lines[j].line)),
                 Some(s @ Said::Rmc { .. }) => rmc = Some((s, lines[j].line)),
@@ -444,7 +464,6 @@ pub fn parse_nmea(text: &str, path: &str, date_days: Option<i64>) -> Result<Nmea
             }
             j += 1;
         }
-        let stamp_ns = stamp_ms * 1_000_000;
         let (sigma_lat_m, sigma_lon_m) = match gst {
             Some(Said::Gst {
                 sigma_lat_m,

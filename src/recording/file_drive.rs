@@ -236,7 +236,12 @@ pub fn ymd(s: &str) -> Option<(i64, u32, u32)> {
     let y: i64 = it.next()?.parse().ok()?;
     let m: u32 = it.next()?.parse().ok()?;
     let d: u32 = it.next()?.parse().ok()?;
-    (it.next().is_none() && (1..=12).contains(&m) && (1..=31).contains(&d)).then_some((y, m, d))
+    // A four-digit year: a longer one would overflow the day and nanosecond counts.
+    (it.next().is_none()
+        && (1000..=9999).contains(&y)
+        && (1..=12).contains(&m)
+        && (1..=31).contains(&d))
+    .then_some((y, m, d))
 }
 
 /// Resolve a drive folder: `drive.toml` keys first, the folder's files for the rest.
