@@ -238,15 +238,34 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
     }
     let width = width.unwrap_or(0);
     let height = height.unwrap_or(1);
-    let n = points.unwrap_or(width * height);
-    if n != width * height {
+    let too_big = |what: String| PcdError::Header {
+        line: line_no,
+        message: format!("{what} does not fit in memory"),
+    };
+    let cells = width
+        .checked_mul(height)
+        .ok_or_else(|| too_big(format!("WIDTH {width} × HEIGHT {height}")))?;
+    let n = points.unwrap_or(cells);
+    if n != cells {
         return Err(PcdError::Header {
             line: line_no,
             message: format!("POINTS {n} != WIDTH {width} × HEIGHT {height}"),
         });
     }
-    let columns: usize = fields.iter().map(|f| f.count).sum();
-    let stride: usize = fields.iter().map(|f| f.size * f.count).sum();
+    let columns = fields
+        .iter()
+        .try_fold(0usize, |a, f| a.checked_add(f.count))
+        .ok_or_else(|| too_big("COUNT".into()))?;
+    let stride = fields
+        .iter()
+        .try_fold(0usize, |a, f| a.checked_add(f.size.checked_mul(f.count)?))
+        .ok_or_else(|| too_big("SIZE × COUNT".into()))?;
+    if stride == 0 {
+        return Err(PcdError::Header {
+            line: line_no,
+            message: "every field has COUNT 0: a point has no bytes".into(),
+        });
+    }
     let expected = n.checked_mul(stride).ok_or_else(|| PcdError::Header {
         line: line_no,
         message: format!("{n} points of {stride} bytes do not fit in memory"),
