@@ -40,6 +40,14 @@ pub const MIN_LANE_WIDTH_M: f64 = 1e-3;
 const PROBE_TOLERANCE_M: f64 = 0.8 * CHORD_TOLERANCE_M;
 /// Longest tessellation step, metres: keeps the chord test from stepping over wiggles.
 const MAX_STEP_M: f64 = 10.0;
+/// Stations per lane section at most: the depth limit alone allows 2^40 when no chord ever
+/// meets the tolerance (a width polynomial with a coefficient of 1e19 did that); real maps
+/// need a few hundred (10 m steps at most: 8192 covers an 80 km section).
+const MAX_STATIONS: usize = 8192;
+/// Strip outlines with more points than this are halved before the validity check, which is
+/// quadratic in the outline's length (geo 0.33): pieces share their cut stations, and the
+/// road union joins them again.
+const MAX_CHECKED_RING: usize = 1024;
 
 // ---------------------------------------------------------------------------------------------
 // XML → a small element tree.
@@ -652,7 +660,7 @@ impl Road {
         };
         let lo = kinks.partition_point(|&k| k <= sa + 1e-9);
         let hi = kinks.partition_point(|&k| k < sb - 1e-9);
-        let at = if depth >= 40 {
+        let at = if depth >= 40 || out.len() >= MAX_STATIONS {
             None
         } else if let Some(&k) = kinks[lo..hi].iter().find(|&&k| misses(k, ts)) {
             Some(k)
@@ -936,6 +944,12 @@ fn strip_pieces(outer: &[[f64; 2]], inner: &[[f64; 2]], out: &mut Vec<Vec<Vec<[f
         ring.pop();
     }
     if ring.len() < 3 {
+        return;
+    }
+    if ring.len() > MAX_CHECKED_RING && outer.len() > 2 {
+        let mid = outer.len() / 2;
+        strip_pieces(&outer[..=mid], &inner[..=mid], out);
+        strip_pieces(&outer[mid..], &inner[mid..], out);
         return;
     }
     let valid = Polygon::new(
