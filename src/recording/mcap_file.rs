@@ -16,6 +16,70 @@ pub(crate) struct McapPart {
     /// Velodyne messages in the chunk, noted by [`McapPart::messages_indexed`] while it reads
     /// around them; a channel with a message that did not parse has no entry.
     packet_spans: OnceLock<PacketSpans>,
+    /// Bytes the message stream may read: [`sound_prefix`], found on the first stream.
+    sound_len: OnceLock<usize>,
+}
+
+/// Length of the file up to its first uncompressed chunk holding a record longer than the
+/// chunk (the whole file when there is none). mcap 0.26's chunk reader adds such a length
+/// (up to u64::MAX) to 9 unchecked and panics (found by fuzz/mcap); cut there, the stream
+/// ends with an error where the damage is.
+fn sound_prefix(map: &[u8]) -> usize {
+    let u64_at = |b: &[u8], o: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            b.get(o..o.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    let mut pos = 8; // magic
+    while let (Some(&opcode), Some(len)) = (map.get(pos), u64_at(map, pos + 1)) {
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| l.checked_add(pos + 9))
+            .filter(|&e| e <= map.len())
+        else {
+            break; // a truncated record: the stream reports it
+        };
+        if opcode == mcap::records::op::CHUNK && !uncompressed_chunk_is_sound(&map[pos + 9..end]) {
+            return pos;
+        }
+        pos = end;
+    }
+    map.len()
+}
+
+/// False when a chunk without compression holds a record that runs past its records' end.
+fn uncompressed_chunk_is_sound(body: &[u8]) -> bool {
+    // start, end time, uncompressed size (u64 each), CRC (u32), compression (u32 length +
+    // bytes), records length (u64), records.
+    let Some(name_len) = body.get(28..32) else {
+        return true; // a short header: mcap reports it
+    };
+    let name_len = u32::from_le_bytes(name_len.try_into().expect("4 bytes")) as usize;
+    let Some(records_at) = name_len.checked_add(32 + 8).filter(|&r| r <= body.len()) else {
+        return true;
+    };
+    if name_len != 0 {
+        return true; // compressed: decompressed through mcap's checked path
+    }
+    let declared = u64::from_le_bytes(
+        body[records_at - 8..records_at]
+            .try_into()
+            .expect("8 bytes"),
+    );
+    let Some(mut rest) = usize::try_from(declared)
+        .ok()
+        .and_then(|n| body[records_at..].get(..n))
+    else {
+        return true; // records past the chunk: mcap reports it
+    };
+    while rest.len() >= 9 {
+        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+        match usize::try_from(len).ok().and_then(|l| l.checked_add(9)) {
+            Some(e) if e <= rest.len() => rest = &rest[e..],
+            _ => return false,
+        }
+    }
+    true
 }
 
 type PacketSpans = BTreeMap<(u64, u16), (i64, i64)>;
@@ -36,6 +100,7 @@ impl McapPart {
             path: shown,
             map,
             packet_spans: OnceLock::new(),
+            sound_len: OnceLock::new(),
         })
     }
 
@@ -108,12 +173,13 @@ impl McapPart {
     }
 
     pub(crate) fn messages(&self, topic: Option<&str>, base_index: u64) -> McapMessages<'_> {
+        let sound = *self.sound_len.get_or_init(|| sound_prefix(&self.map));
         McapMessages {
             path: &self.path,
             // The indexed passes check every chunk's CRC; so must the stream they fall back
             // to when one fails, or a corrupt chunk would be read as if it were sound.
             stream: mcap::MessageStream::new_with_options(
-                &self.map,
+                &self.map[..sound],
                 mcap::read::Options::ValidateChunkCrcs.into(),
             )
             .ok(),
