@@ -167,7 +167,8 @@ pub fn checksum(payload: &str) -> u8 {
 
 /// hhmmss(.sss) → ms since midnight.
 fn time_of_day_ms(f: &str) -> Option<i64> {
-    if f.len() < 6 || !f.is_char_boundary(6) {
+    // ASCII digits first: a multi-byte character would put a slice inside it.
+    if f.len() < 6 || !f.as_bytes()[..6].is_ascii() {
         return None;
     }
     let h: i64 = f[0..2].parse().ok()?;
@@ -182,7 +183,7 @@ fn time_of_day_ms(f: &str) -> Option<i64> {
 /// (d)ddmm.mmmm + hemisphere → signed degrees.
 fn coord(v: &str, hemi: &str, deg_digits: usize, max_deg: f64) -> Option<f64> {
     let dot = v.find('.').unwrap_or(v.len());
-    if dot != deg_digits + 2 {
+    if dot != deg_digits + 2 || !v.is_ascii() {
         return None;
     }
     let d: f64 = v[..deg_digits].parse().ok()?;
