@@ -662,7 +662,12 @@ impl Road {
         let hi = kinks.partition_point(|&k| k < sb - 1e-9);
         let at = if depth >= 40 || out.len() >= MAX_STATIONS {
             None
-        } else if let Some(&k) = kinks[lo..hi].iter().find(|&&k| misses(k, ts)) {
+        } else if let Some(&k) = kinks
+            .get(lo..hi) // empty, not reversed, when sb - sa < 2e-9
+            .unwrap_or_default()
+            .iter()
+            .find(|&&k| misses(k, ts))
+        {
             Some(k)
         } else if sb - sa > MAX_STEP_M
             || [0.25, 0.5, 0.75]
