@@ -96,3 +96,96 @@ fn opendrive_runaway_width_polynomial_is_bounded() {
     assert_eq!(lanes.len(), 1);
     assert!(t0.elapsed().as_secs() < 30, "took {:?}", t0.elapsed());
 }
+
+/// `fuzz nmea`: a time or coordinate field with a multi-byte character before its sixth byte
+/// (`1é0000.00`, `4é7.0`) was sliced inside the character.
+#[test]
+fn nmea_non_ascii_time_and_coordinate_fields_are_skipped() {
+    let text = [
+        sentence("GPZDA,120000.00,02,01,2024,00,00"),
+        sentence("GPGGA,1\u{e9}0000.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+        sentence("GPGGA,120001.00,4\u{e9}7.0,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+        sentence("GPRMC,120002.00,A,4807.038,N,01\u{e9}1.000,E,0.0,0.0,020124,,"),
+    ]
+    .join("\n");
+    let log = parse_nmea(&text, "utf8.nmea", None).expect("parses");
+    assert!(log.fixes.is_empty(), "{:?}", log.fixes);
+    assert_eq!(log.skipped.values().map(|v| v.0).sum::<u64>(), 3, "{:?}", log.skipped);
+}
+
+/// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
+/// mcap 0.26's chunk reader overflow `9 + len` (a panic; without overflow checks a slice
+/// panic). The stream now stops at that chunk with an error.
+#[test]
+fn mcap_chunk_record_length_overflow_is_an_error() {
+    fn rec(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut v = vec![op];
+        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        v.extend_from_slice(body);
+        v
+    }
+    fn s(x: &str) -> Vec<u8> {
+        [&(x.len() as u32).to_le_bytes()[..], x.as_bytes()].concat()
+    }
+    let magic = b"\x89MCAP0\r\n";
+    let mut records = vec![0x05];
+    records.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
+    records.extend_from_slice(&[0u8; 16]);
+    let mut chunk = Vec::new();
+    for v in [0u64, 0, records.len() as u64] {
+        chunk.extend_from_slice(&v.to_le_bytes());
+    }
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    chunk.extend_from_slice(&s(""));
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&records);
+    let file = [
+        &magic[..],
+        &rec(0x01, &[s("ros2"), s("t")].concat()),
+        &rec(0x06, &chunk),
+        &rec(0x0F, &0u32.to_le_bytes()),
+        &rec(0x02, &[0u8; 20]),
+        &magic[..],
+    ]
+    .concat();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("overflow.mcap");
+    std::fs::write(&path, file).unwrap();
+    let rec = labeler::recording::open(&path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(items.iter().any(|m| m.is_err()), "{items:?}");
+    assert!(items.iter().all(|m| m.is_err()));
+}
+
+/// `fuzz opendrive`: plan-view pieces 1.5e-9 m apart with a lane-width kink between them
+/// made `kinks[lo..hi]` a reversed range (lo > hi).
+#[test]
+fn opendrive_stations_closer_than_the_kink_tolerance() {
+    use labeler::map::opendrive::{lane_polygons, read_document};
+    let xodr = r#"<?xml version="1.0"?>
+<OpenDRIVE>
+  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
+  <road name="" length="100" id="0" junction="-1">
+    <planView>
+      <geometry s="0" x="0" y="0" hdg="0" length="50"><line/></geometry>
+      <geometry s="50" x="50" y="0" hdg="0" length="0.0000000015"><line/></geometry>
+      <geometry s="50.0000000015" x="50.0000000015" y="0" hdg="0" length="49.9999999985"><line/></geometry>
+    </planView>
+    <lanes>
+      <laneSection s="0">
+        <center><lane id="0" type="driving" level="false"/></center>
+        <right>
+          <lane id="-1" type="driving" level="false">
+            <width sOffset="0" a="3.5" b="0" c="0" d="0"/>
+            <width sOffset="50.00000000075" a="3.5" b="0.01" c="0" d="0"/>
+          </lane>
+        </right>
+      </laneSection>
+    </lanes>
+  </road>
+</OpenDRIVE>"#;
+    let doc = read_document(xodr.as_bytes()).expect("reads");
+    let stations = doc.roads[0].tessellate(0);
+    assert!(stations.len() >= 3);
+    assert_eq!(lane_polygons(&doc.roads[0]).len(), 1);
+}
