@@ -110,7 +110,12 @@ fn nmea_non_ascii_time_and_coordinate_fields_are_skipped() {
     .join("\n");
     let log = parse_nmea(&text, "utf8.nmea", None).expect("parses");
     assert!(log.fixes.is_empty(), "{:?}", log.fixes);
-    assert_eq!(log.skipped.values().map(|v| v.0).sum::<u64>(), 3, "{:?}", log.skipped);
+    assert_eq!(
+        log.skipped.values().map(|v| v.0).sum::<u64>(),
+        3,
+        "{:?}",
+        log.skipped
+    );
 }
 
 /// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
@@ -188,4 +193,30 @@ fn opendrive_stations_closer_than_the_kink_tolerance() {
     let stations = doc.roads[0].tessellate(0);
     assert!(stations.len() >= 3);
     assert_eq!(lane_polygons(&doc.roads[0]).len(), 1);
+}
+
+/// `fuzz pcap`: a pcapng block (here a Process Information Block) whose length field is 8,
+/// less than the 12-byte block frame, made pcap-parser 0.17 subtract with overflow.
+#[test]
+fn pcapng_block_shorter_than_its_frame_is_an_error() {
+    let mut file = Vec::new();
+    // Section header: type, length 28, byte-order magic, version 1.0, section length -1.
+    for v in [0x0A0D_0D0Au32, 28, 0x1A2B_3C4D] {
+        file.extend_from_slice(&v.to_le_bytes());
+    }
+    file.extend_from_slice(&1u16.to_le_bytes());
+    file.extend_from_slice(&0u16.to_le_bytes());
+    file.extend_from_slice(&(-1i64).to_le_bytes());
+    file.extend_from_slice(&28u32.to_le_bytes());
+    // Process Information Block, length 8.
+    for v in [0x8000_0001u32, 8, 8] {
+        file.extend_from_slice(&v.to_le_bytes());
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("short.pcapng");
+    std::fs::write(&path, file).unwrap();
+    let rec = labeler::recording::open(&path).expect("the section header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(items.iter().any(|m| m.is_err()), "{items:?}");
+    assert!(rec.topics().is_err() || rec.topics().is_ok());
 }

@@ -311,6 +311,24 @@ impl<'a> Iterator for Frames<'a> {
                     return None;
                 }
                 let at = self.bytes.len() - rem.len();
+                // pcap-parser 0.17 takes 12 from some blocks' length unchecked (a Process
+                // Information Block of length 8 panicked, found by fuzz/pcap): a block shorter
+                // than its own 12-byte frame is corrupt. A section header sets its own order.
+                let len = rem.get(4..8).map(|b| {
+                    let b = [b[0], b[1], b[2], b[3]];
+                    if *big_endian {
+                        u32::from_be_bytes(b)
+                    } else {
+                        u32::from_le_bytes(b)
+                    }
+                });
+                if let (false, Some(len @ 0..12)) =
+                    (rem.starts_with(&[0x0a, 0x0d, 0x0d, 0x0a]), len)
+                {
+                    break format!(
+                        "block at byte {at} has length {len}, less than its 12-byte frame"
+                    );
+                }
                 let parsed = if *big_endian {
                     parse_block_be(rem)
                 } else {
