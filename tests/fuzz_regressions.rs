@@ -1,0 +1,222 @@
+//! Inputs found by the cargo-fuzz targets (fuzz/README.md), minimised and rebuilt here from
+//! synthetic bytes: each once panicked, hung or allocated without bound.
+
+use labeler::motion::nmea::{days_from_civil, parse_nmea, sentence};
+
+/// `fuzz nmea`: a ZDA with a 12-digit year made the epoch's stamp overflow i64
+/// (`stamp_ms * 1_000_000`, a panic under overflow checks, a wrapped stamp without).
+#[test]
+fn nmea_zda_year_out_of_range_is_refused_not_overflowed() {
+    let text = [
+        sentence("GPZDA,120000.00,02,01,999999999999,00,00"),
+        sentence("GPGGA,120000.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+    ]
+    .join("\n");
+    match parse_nmea(&text, "zda.nmea", None) {
+        Ok(log) => assert!(log.fixes.is_empty()),
+        Err(e) => assert!(e.to_string().contains("date"), "{e}"),
+    }
+    // A caller's date past 2262 (the end of i64 ns): the epoch is skipped with a reason.
+    let late = days_from_civil(2263, 1, 1);
+    let log = parse_nmea(&text, "zda.nmea", Some(late)).expect("parses");
+    assert!(log.fixes.is_empty());
+    assert!(
+        log.skipped.keys().any(|k| k.contains("1678–2262")),
+        "{:?}",
+        log.skipped
+    );
+    // In range, the same GGA is a fix.
+    let log = parse_nmea(&text, "zda.nmea", Some(days_from_civil(2024, 1, 2))).expect("parses");
+    assert_eq!(log.fixes.len(), 1);
+}
+
+/// `drive.toml` `nmea_date` with a year of more than four digits is refused (it fed the same
+/// day count).
+#[test]
+fn drive_toml_nmea_date_needs_a_four_digit_year() {
+    use labeler::recording::file_drive::ymd;
+    assert_eq!(ymd("2018-08-02"), Some((2018, 8, 2)));
+    assert_eq!(ymd("999999999999-01-01"), None);
+    assert_eq!(
+        labeler::motion::parse_iso_date("99999999999999-01-01"),
+        None
+    );
+}
+
+/// `fuzz pcd`: WIDTH × HEIGHT past usize overflowed (`width * height`), and fields whose
+/// COUNTs are all 0 made a zero-byte point (`chunks_exact(0)` panics). Both are header errors.
+#[test]
+fn pcd_header_overflow_and_empty_points_are_errors() {
+    use labeler::dataset::pcd::read_pcd;
+    let head = |fields: &str, width: &str, height: &str| {
+        format!(
+            "VERSION 0.7\nFIELDS {fields}\nSIZE 4 4\nTYPE F F\nCOUNT {}\nWIDTH {width}\nHEIGHT {height}\nDATA binary\n",
+            if fields.contains('y') { "1 1" } else { "0 0" }
+        )
+    };
+    let e = read_pcd(head("x y", "300", "5555555550000133030").as_bytes()).unwrap_err();
+    assert!(e.to_string().contains("does not fit"), "{e}");
+    let e = read_pcd(head("a b", "2", "1").as_bytes()).unwrap_err();
+    assert!(e.to_string().contains("COUNT 0"), "{e}");
+    let big = "VERSION 0.7\nFIELDS x y\nSIZE 8 8\nTYPE F F\nCOUNT 2305843009213693952 2305843009213693952\nWIDTH 1\nDATA ascii\n";
+    assert!(read_pcd(big.as_bytes()).is_err());
+}
+
+/// `fuzz opendrive`: a lane width polynomial with a coefficient of 2e19 keeps every chord
+/// outside the tolerance, and the refinement, limited only by depth 40, split 2^40 times (a
+/// hang), then the strip validity check, quadratic in the outline, ran on 40 000 points.
+/// Stations per lane section are now bounded and long outlines are checked in pieces.
+#[test]
+fn opendrive_runaway_width_polynomial_is_bounded() {
+    use labeler::map::opendrive::read_document;
+    let xodr = r#"<?xml version="1.0"?>
+<OpenDRIVE>
+  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
+  <road name="" length="100" id="0" junction="-1">
+    <planView><geometry s="0" x="0" y="0" hdg="0" length="100"><line/></geometry></planView>
+    <lanes>
+      <laneSection s="0">
+        <center><lane id="0" type="driving" level="false"/></center>
+        <right>
+          <lane id="-1" type="driving" level="false">
+            <width sOffset="0" a="3.3" b="0.3" c="0.04" d="-2e19"/>
+          </lane>
+        </right>
+      </laneSection>
+    </lanes>
+  </road>
+</OpenDRIVE>"#;
+    let doc = read_document(xodr.as_bytes()).expect("reads");
+    let t0 = std::time::Instant::now();
+    let stations = doc.roads[0].tessellate(0);
+    // The runaway happened (stations far past what 100 m needs) and stopped at the bound.
+    assert!(stations.len() > 1000, "{} stations", stations.len());
+    assert!(stations.len() <= 8192 + 64, "{} stations", stations.len());
+    let lanes = labeler::map::opendrive::lane_polygons(&doc.roads[0]);
+    assert_eq!(lanes.len(), 1);
+    assert!(t0.elapsed().as_secs() < 30, "took {:?}", t0.elapsed());
+}
+
+/// `fuzz nmea`: a time or coordinate field with a multi-byte character before its sixth byte
+/// (`1é0000.00`, `4é7.0`) was sliced inside the character.
+#[test]
+fn nmea_non_ascii_time_and_coordinate_fields_are_skipped() {
+    let text = [
+        sentence("GPZDA,120000.00,02,01,2024,00,00"),
+        sentence("GPGGA,1\u{e9}0000.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+        sentence("GPGGA,120001.00,4\u{e9}7.0,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+        sentence("GPRMC,120002.00,A,4807.038,N,01\u{e9}1.000,E,0.0,0.0,020124,,"),
+    ]
+    .join("\n");
+    let log = parse_nmea(&text, "utf8.nmea", None).expect("parses");
+    assert!(log.fixes.is_empty(), "{:?}", log.fixes);
+    assert_eq!(
+        log.skipped.values().map(|v| v.0).sum::<u64>(),
+        3,
+        "{:?}",
+        log.skipped
+    );
+}
+
+/// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
+/// mcap 0.26's chunk reader overflow `9 + len` (a panic; without overflow checks a slice
+/// panic). The stream now stops at that chunk with an error.
+#[test]
+fn mcap_chunk_record_length_overflow_is_an_error() {
+    fn rec(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut v = vec![op];
+        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        v.extend_from_slice(body);
+        v
+    }
+    fn s(x: &str) -> Vec<u8> {
+        [&(x.len() as u32).to_le_bytes()[..], x.as_bytes()].concat()
+    }
+    let magic = b"\x89MCAP0\r\n";
+    let mut records = vec![0x05];
+    records.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
+    records.extend_from_slice(&[0u8; 16]);
+    let mut chunk = Vec::new();
+    for v in [0u64, 0, records.len() as u64] {
+        chunk.extend_from_slice(&v.to_le_bytes());
+    }
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    chunk.extend_from_slice(&s(""));
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&records);
+    let file = [
+        &magic[..],
+        &rec(0x01, &[s("ros2"), s("t")].concat()),
+        &rec(0x06, &chunk),
+        &rec(0x0F, &0u32.to_le_bytes()),
+        &rec(0x02, &[0u8; 20]),
+        &magic[..],
+    ]
+    .concat();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("overflow.mcap");
+    std::fs::write(&path, file).unwrap();
+    let rec = labeler::recording::open(&path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(items.iter().any(|m| m.is_err()), "{items:?}");
+    assert!(items.iter().all(|m| m.is_err()));
+}
+
+/// `fuzz opendrive`: plan-view pieces 1.5e-9 m apart with a lane-width kink between them
+/// made `kinks[lo..hi]` a reversed range (lo > hi).
+#[test]
+fn opendrive_stations_closer_than_the_kink_tolerance() {
+    use labeler::map::opendrive::{lane_polygons, read_document};
+    let xodr = r#"<?xml version="1.0"?>
+<OpenDRIVE>
+  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
+  <road name="" length="100" id="0" junction="-1">
+    <planView>
+      <geometry s="0" x="0" y="0" hdg="0" length="50"><line/></geometry>
+      <geometry s="50" x="50" y="0" hdg="0" length="0.0000000015"><line/></geometry>
+      <geometry s="50.0000000015" x="50.0000000015" y="0" hdg="0" length="49.9999999985"><line/></geometry>
+    </planView>
+    <lanes>
+      <laneSection s="0">
+        <center><lane id="0" type="driving" level="false"/></center>
+        <right>
+          <lane id="-1" type="driving" level="false">
+            <width sOffset="0" a="3.5" b="0" c="0" d="0"/>
+            <width sOffset="50.00000000075" a="3.5" b="0.01" c="0" d="0"/>
+          </lane>
+        </right>
+      </laneSection>
+    </lanes>
+  </road>
+</OpenDRIVE>"#;
+    let doc = read_document(xodr.as_bytes()).expect("reads");
+    let stations = doc.roads[0].tessellate(0);
+    assert!(stations.len() >= 3);
+    assert_eq!(lane_polygons(&doc.roads[0]).len(), 1);
+}
+
+/// `fuzz pcap`: a pcapng block (here a Process Information Block) whose length field is 8,
+/// less than the 12-byte block frame, made pcap-parser 0.17 subtract with overflow.
+#[test]
+fn pcapng_block_shorter_than_its_frame_is_an_error() {
+    let mut file = Vec::new();
+    // Section header: type, length 28, byte-order magic, version 1.0, section length -1.
+    for v in [0x0A0D_0D0Au32, 28, 0x1A2B_3C4D] {
+        file.extend_from_slice(&v.to_le_bytes());
+    }
+    file.extend_from_slice(&1u16.to_le_bytes());
+    file.extend_from_slice(&0u16.to_le_bytes());
+    file.extend_from_slice(&(-1i64).to_le_bytes());
+    file.extend_from_slice(&28u32.to_le_bytes());
+    // Process Information Block, length 8.
+    for v in [0x8000_0001u32, 8, 8] {
+        file.extend_from_slice(&v.to_le_bytes());
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("short.pcapng");
+    std::fs::write(&path, file).unwrap();
+    let rec = labeler::recording::open(&path).expect("the section header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(items.iter().any(|m| m.is_err()), "{items:?}");
+    assert!(rec.topics().is_err() || rec.topics().is_ok());
+}
