@@ -120,7 +120,8 @@ fn nmea_non_ascii_time_and_coordinate_fields_are_skipped() {
 
 /// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
 /// mcap 0.26's chunk reader overflow `9 + len` (a panic; without overflow checks a slice
-/// panic). The stream now stops at that chunk with an error.
+/// panic), also in a chunk cut off by the end of the file. The stream now stops at that
+/// chunk with an error.
 #[test]
 fn mcap_chunk_record_length_overflow_is_an_error() {
     fn rec(op: u8, body: &[u8]) -> Vec<u8> {
@@ -160,6 +161,14 @@ fn mcap_chunk_record_length_overflow_is_an_error() {
     let items: Vec<_> = rec.messages(None).expect("stream").collect();
     assert!(items.iter().any(|m| m.is_err()), "{items:?}");
     assert!(items.iter().all(|m| m.is_err()));
+    // The same chunk cut off by the end of the file 4 bytes into the record's body.
+    let header_len = 9 + 8 + 5;
+    let cut = 8 + header_len + 9 + 40 + 13;
+    let short = std::fs::read(&path).unwrap()[..cut].to_vec();
+    std::fs::write(&path, short).unwrap();
+    let rec = labeler::recording::open(&path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(items.iter().all(|m| m.is_err()), "{items:?}");
 }
 
 /// `fuzz opendrive`: plan-view pieces 1.5e-9 m apart with a lane-width kink between them

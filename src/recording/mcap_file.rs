@@ -20,29 +20,28 @@ pub(crate) struct McapPart {
     sound_len: OnceLock<usize>,
 }
 
-/// Length of the file up to its first uncompressed chunk holding a record longer than the
-/// chunk (the whole file when there is none). mcap 0.26's chunk reader adds such a length
-/// (up to u64::MAX) to 9 unchecked and panics (found by fuzz/mcap); cut there, the stream
-/// ends with an error where the damage is.
+/// Length of the file up to its first uncompressed chunk holding a record longer than what
+/// is left of the chunk's records (the whole file when there is none). mcap 0.26's chunk
+/// reader adds such a length (up to u64::MAX) to 9 and takes it from the records left, both
+/// unchecked, and panics (found by fuzz/mcap); cut there, the stream ends with an error
+/// where the damage is. A chunk cut off by the end of the file is checked as far as it goes.
 fn sound_prefix(map: &[u8]) -> usize {
-    let u64_at = |b: &[u8], o: usize| -> Option<u64> {
-        Some(u64::from_le_bytes(
-            b.get(o..o.checked_add(8)?)?.try_into().ok()?,
-        ))
-    };
     let mut pos = 8; // magic
-    while let (Some(&opcode), Some(len)) = (map.get(pos), u64_at(map, pos + 1)) {
-        let Some(end) = usize::try_from(len)
+    while let (Some(&opcode), Some(len)) = (map.get(pos), map.get(pos + 1..pos + 9)) {
+        let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
+        let end = usize::try_from(len)
             .ok()
             .and_then(|l| l.checked_add(pos + 9))
-            .filter(|&e| e <= map.len())
-        else {
-            break; // a truncated record: the stream reports it
-        };
-        if opcode == mcap::records::op::CHUNK && !uncompressed_chunk_is_sound(&map[pos + 9..end]) {
+            .filter(|&e| e <= map.len());
+        if opcode == mcap::records::op::CHUNK
+            && !uncompressed_chunk_is_sound(&map[pos + 9..end.unwrap_or(map.len())])
+        {
             return pos;
         }
-        pos = end;
+        match end {
+            Some(e) => pos = e,
+            None => break, // a truncated record: the stream reports it
+        }
     }
     map.len()
 }
@@ -61,21 +60,19 @@ fn uncompressed_chunk_is_sound(body: &[u8]) -> bool {
     if name_len != 0 {
         return true; // compressed: decompressed through mcap's checked path
     }
-    let declared = u64::from_le_bytes(
-        body[records_at - 8..records_at]
-            .try_into()
-            .expect("8 bytes"),
-    );
-    let Some(mut rest) = usize::try_from(declared)
-        .ok()
-        .and_then(|n| body[records_at..].get(..n))
-    else {
-        return true; // records past the chunk: mcap reports it
-    };
-    while rest.len() >= 9 {
+    let declared = &body[records_at - 8..records_at];
+    let mut left = u64::from_le_bytes(declared.try_into().expect("8 bytes"));
+    let mut rest = &body[records_at..];
+    while rest.len() >= 9 && left > 0 {
         let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
-        match usize::try_from(len).ok().and_then(|l| l.checked_add(9)) {
-            Some(e) if e <= rest.len() => rest = &rest[e..],
+        match len.checked_add(9) {
+            Some(e) if e <= left => {
+                left -= e;
+                match usize::try_from(e).ok().and_then(|e| rest.get(e..)) {
+                    Some(r) => rest = r,
+                    None => break, // the file ends inside the record: the stream reports it
+                }
+            }
             _ => return false,
         }
     }
