@@ -229,3 +229,45 @@ fn pcapng_block_shorter_than_its_frame_is_an_error() {
     assert!(items.iter().any(|m| m.is_err()), "{items:?}");
     assert!(rec.topics().is_err() || rec.topics().is_ok());
 }
+
+/// `fuzz mcap`: a zstd chunk declaring 2.8e18 uncompressed bytes made mcap 0.26 reserve them
+/// (an allocation failure aborts). A chunk declaring more than 1 GiB now ends the stream
+/// with an error.
+#[test]
+fn mcap_chunk_declaring_a_huge_uncompressed_size_is_an_error() {
+    fn rec(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut v = vec![op];
+        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        v.extend_from_slice(body);
+        v
+    }
+    fn s(x: &str) -> Vec<u8> {
+        [&(x.len() as u32).to_le_bytes()[..], x.as_bytes()].concat()
+    }
+    let magic = b"\x89MCAP0\r\n";
+    let records = [0x28u8, 0xb5, 0x2f, 0xfd, 0, 0, 0, 0];
+    let mut chunk = Vec::new();
+    for v in [0u64, 0, 2_821_266_740_685_002_505] {
+        chunk.extend_from_slice(&v.to_le_bytes());
+    }
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    chunk.extend_from_slice(&s("zstd"));
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&records);
+    let file = [
+        &magic[..],
+        &rec(0x01, &[s("ros2"), s("t")].concat()),
+        &rec(0x06, &chunk),
+        &rec(0x0F, &0u32.to_le_bytes()),
+        &rec(0x02, &[0u8; 20]),
+        &magic[..],
+    ]
+    .concat();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("huge.mcap");
+    std::fs::write(&path, file).unwrap();
+    let rec = labeler::recording::open(&path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(items.iter().all(|m| m.is_err()), "{items:?}");
+    assert!(!items.is_empty());
+}

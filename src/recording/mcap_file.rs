@@ -46,7 +46,8 @@ fn sound_prefix(map: &[u8]) -> usize {
     map.len()
 }
 
-/// False when a chunk without compression holds a record that runs past its records' end.
+/// False when a chunk without compression holds a record that runs past its records' end,
+/// or a compressed one declares more than [`ONE_SHOT_LIMIT_BYTES`] uncompressed.
 fn uncompressed_chunk_is_sound(body: &[u8]) -> bool {
     // start, end time, uncompressed size (u64 each), CRC (u32), compression (u32 length +
     // bytes), records length (u64), records.
@@ -58,7 +59,11 @@ fn uncompressed_chunk_is_sound(body: &[u8]) -> bool {
         return true;
     };
     if name_len != 0 {
-        return true; // compressed: decompressed through mcap's checked path
+        // Compressed: mcap reserves the declared uncompressed size up front, unchecked (2.8e18
+        // bytes aborted the process, found by fuzz/mcap); more than the one-shot limit is
+        // damage here too.
+        let size = u64::from_le_bytes(body[16..24].try_into().expect("8 bytes"));
+        return size <= ONE_SHOT_LIMIT_BYTES;
     }
     let declared = &body[records_at - 8..records_at];
     let mut left = u64::from_le_bytes(declared.try_into().expect("8 bytes"));
