@@ -86,15 +86,61 @@ fn opendrive_runaway_width_polynomial_is_bounded() {
     </lanes>
   </road>
 </OpenDRIVE>"#;
-    let doc = read_document(xodr.as_bytes()).expect("reads");
-    let t0 = std::time::Instant::now();
+    // Read: refused, naming the lane and how far the width reaches.
+    let err = read_document(xodr.as_bytes()).unwrap_err().to_string();
+    assert!(
+        err.contains("laneSection 0 lane -1 <width>") && err.contains("is no road"),
+        "{err}"
+    );
+    // Built past the reader's check, tessellation still stops at its station bound.
+    let sane = xodr.replace("d=\"-2e19\"", "d=\"0\"");
+    let mut doc = read_document(sane.as_bytes()).expect("reads");
+    doc.roads[0].sections[0].right[0].widths[0].d = -2e19;
     let stations = doc.roads[0].tessellate(0);
     // The runaway happened (stations far past what 100 m needs) and stopped at the bound.
     assert!(stations.len() > 1000, "{} stations", stations.len());
     assert!(stations.len() <= 8192 + 64, "{} stations", stations.len());
     let lanes = labeler::map::opendrive::lane_polygons(&doc.roads[0]);
     assert_eq!(lanes.len(), 1);
-    assert!(t0.elapsed().as_secs() < 30, "took {:?}", t0.elapsed());
+}
+
+/// `fuzz opendrive`: a width piece of 342 km (a damaged digit) among sane ones is refused
+/// before its kilometre-wide strip reaches the road union; a piece whose cubic peaks inside
+/// its interval is caught there too, not only at its ends.
+#[test]
+fn opendrive_lane_width_far_from_the_reference_line_is_refused() {
+    use labeler::map::opendrive::read_document;
+    let doc = |widths: &str| {
+        format!(
+            r#"<?xml version="1.0"?>
+<OpenDRIVE>
+  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
+  <road name="" length="20" id="7" junction="-1">
+    <planView><geometry s="0" x="0" y="0" hdg="0" length="20"><line/></geometry></planView>
+    <lanes>
+      <laneSection s="0">
+        <center><lane id="0" type="driving" level="false"/></center>
+        <right><lane id="-1" type="driving" level="false">{widths}</lane></right>
+      </laneSection>
+    </lanes>
+  </road>
+</OpenDRIVE>"#
+        )
+    };
+    let ok = doc(r#"<width sOffset="0" a="3.5" b="0" c="0" d="0"/>"#);
+    assert!(read_document(ok.as_bytes()).is_ok());
+    let jump = doc(
+        r#"<width sOffset="0" a="1.44" b="0.1" c="0" d="0"/><width sOffset="9.86" a="0342255.74" b="0.07" c="-0.02" d="0.006"/>"#,
+    );
+    let err = read_document(jump.as_bytes()).unwrap_err().to_string();
+    assert!(
+        err.contains("road 7") && err.contains("sOffset 9.86"),
+        "{err}"
+    );
+    // 3.5 m at both ends of its 20 m and 1003.5 m at 10 m: a peak inside the interval.
+    let hump = doc(r#"<width sOffset="0" a="3.5" b="200" c="-10" d="0"/>"#);
+    let err = read_document(hump.as_bytes()).unwrap_err().to_string();
+    assert!(err.contains("at 10 m into it"), "{err}");
 }
 
 /// `fuzz nmea`: a time or coordinate field with a multi-byte character before its sixth byte

@@ -827,6 +827,24 @@ fn read_road(el: &El) -> Result<Road, MapError> {
             ),
         ));
     }
+    // Lateral polynomials that leave the road's neighbourhood are damage, not geometry: their
+    // strips would span kilometres and make the road union crawl.
+    let offset_ends = |k: usize| lane_offsets.get(k + 1).map_or(length, |n| n.s);
+    for (k, p) in lane_offsets.iter().enumerate() {
+        check_lateral(p, offset_ends(k) - p.s, ctx, "<laneOffset>")?;
+    }
+    for (k, sec) in sections.iter().enumerate() {
+        let sec_len = sections.get(k + 1).map_or(length, |n| n.s) - sec.s;
+        for lane in sec.left.iter().chain(&sec.right) {
+            for (name, pieces) in [("width", &lane.widths), ("border", &lane.borders)] {
+                for (i, p) in pieces.iter().enumerate() {
+                    let end = pieces.get(i + 1).map_or(sec_len, |n| n.s);
+                    let what = format!("laneSection {k} lane {} <{name}>", lane.id);
+                    check_lateral(p, end - p.s, ctx, &what)?;
+                }
+            }
+        }
+    }
     Ok(Road {
         id,
         junction,
@@ -835,6 +853,41 @@ fn read_road(el: &El) -> Result<Road, MapError> {
         lane_offsets,
         sections,
     })
+}
+
+/// No lane offset, width or border of a real road reaches this far from its reference line, m.
+pub const MAX_LATERAL_M: f64 = 1000.0;
+
+/// Err when the cubic `p` exceeds [`MAX_LATERAL_M`] in magnitude anywhere on [0, len]: its ends
+/// and the roots of its derivative.
+fn check_lateral(p: &Cubic, len: f64, ctx: &str, what: &str) -> Result<(), MapError> {
+    let len = if len.is_finite() { len.max(0.0) } else { 0.0 };
+    let mut at = vec![0.0, len];
+    let (qa, qb, qc) = (3.0 * p.d, 2.0 * p.c, p.b);
+    if qa != 0.0 {
+        let disc = qb * qb - 4.0 * qa * qc;
+        if disc >= 0.0 {
+            let r = disc.sqrt();
+            at.extend([(-qb - r) / (2.0 * qa), (-qb + r) / (2.0 * qa)]);
+        }
+    } else if qb != 0.0 {
+        at.push(-qc / qb);
+    }
+    for x in at.into_iter().filter(|x| (0.0..=len).contains(x)) {
+        let v = p.at(x);
+        if !(v.abs() <= MAX_LATERAL_M) {
+            return Err(odr_err(
+                ctx,
+                what,
+                format!(
+                    "the piece at sOffset {} reaches {v} m at {x} m into it; more than \
+                     {MAX_LATERAL_M} m from the reference line is no road",
+                    p.s
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
