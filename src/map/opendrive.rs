@@ -875,7 +875,7 @@ fn check_lateral(p: &Cubic, len: f64, ctx: &str, what: &str) -> Result<(), MapEr
     }
     for x in at.into_iter().filter(|x| (0.0..=len).contains(x)) {
         let v = p.at(x);
-        if !(v.abs() <= MAX_LATERAL_M) {
+        if v.is_nan() || v.abs() > MAX_LATERAL_M {
             return Err(odr_err(
                 ctx,
                 what,
