@@ -164,12 +164,15 @@ fn nmea_non_ascii_time_and_coordinate_fields_are_skipped() {
     );
 }
 
-/// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
-/// mcap 0.26's chunk reader overflow `9 + len` (a panic; without overflow checks a slice
-/// panic), also in a chunk cut off by the end of the file. The stream now stops at that
-/// chunk with an error.
-#[test]
-fn mcap_chunk_record_length_overflow_is_an_error() {
+/// An MCAP file of a header, one chunk (times 0, `uncompressed_size`, CRC 0, `compression`,
+/// `records`), a data end and a footer, written to `dir/name`.
+fn mcap_of_one_chunk(
+    dir: &std::path::Path,
+    name: &str,
+    uncompressed_size: u64,
+    compression: &str,
+    records: &[u8],
+) -> std::path::PathBuf {
     fn rec(op: u8, body: &[u8]) -> Vec<u8> {
         let mut v = vec![op];
         v.extend_from_slice(&(body.len() as u64).to_le_bytes());
@@ -180,17 +183,14 @@ fn mcap_chunk_record_length_overflow_is_an_error() {
         [&(x.len() as u32).to_le_bytes()[..], x.as_bytes()].concat()
     }
     let magic = b"\x89MCAP0\r\n";
-    let mut records = vec![0x05];
-    records.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
-    records.extend_from_slice(&[0u8; 16]);
     let mut chunk = Vec::new();
-    for v in [0u64, 0, records.len() as u64] {
+    for v in [0u64, 0, uncompressed_size] {
         chunk.extend_from_slice(&v.to_le_bytes());
     }
     chunk.extend_from_slice(&0u32.to_le_bytes());
-    chunk.extend_from_slice(&s(""));
+    chunk.extend_from_slice(&s(compression));
     chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
-    chunk.extend_from_slice(&records);
+    chunk.extend_from_slice(records);
     let file = [
         &magic[..],
         &rec(0x01, &[s("ros2"), s("t")].concat()),
@@ -200,9 +200,28 @@ fn mcap_chunk_record_length_overflow_is_an_error() {
         &magic[..],
     ]
     .concat();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("overflow.mcap");
+    let path = dir.join(name);
     std::fs::write(&path, file).unwrap();
+    path
+}
+
+/// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
+/// mcap 0.26's chunk reader overflow `9 + len` (a panic; without overflow checks a slice
+/// panic), also in a chunk cut off by the end of the file. The stream now stops at that
+/// chunk with an error.
+#[test]
+fn mcap_chunk_record_length_overflow_is_an_error() {
+    let mut records = vec![0x05];
+    records.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
+    records.extend_from_slice(&[0u8; 16]);
+    let dir = tempfile::tempdir().unwrap();
+    let path = mcap_of_one_chunk(
+        dir.path(),
+        "overflow.mcap",
+        records.len() as u64,
+        "",
+        &records,
+    );
     let rec = labeler::recording::open(&path).expect("the header is sound");
     let items: Vec<_> = rec.messages(None).expect("stream").collect();
     assert!(items.iter().any(|m| m.is_err()), "{items:?}");
@@ -281,37 +300,15 @@ fn pcapng_block_shorter_than_its_frame_is_an_error() {
 /// with an error.
 #[test]
 fn mcap_chunk_declaring_a_huge_uncompressed_size_is_an_error() {
-    fn rec(op: u8, body: &[u8]) -> Vec<u8> {
-        let mut v = vec![op];
-        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        v.extend_from_slice(body);
-        v
-    }
-    fn s(x: &str) -> Vec<u8> {
-        [&(x.len() as u32).to_le_bytes()[..], x.as_bytes()].concat()
-    }
-    let magic = b"\x89MCAP0\r\n";
     let records = [0x28u8, 0xb5, 0x2f, 0xfd, 0, 0, 0, 0];
-    let mut chunk = Vec::new();
-    for v in [0u64, 0, 2_821_266_740_685_002_505] {
-        chunk.extend_from_slice(&v.to_le_bytes());
-    }
-    chunk.extend_from_slice(&0u32.to_le_bytes());
-    chunk.extend_from_slice(&s("zstd"));
-    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
-    chunk.extend_from_slice(&records);
-    let file = [
-        &magic[..],
-        &rec(0x01, &[s("ros2"), s("t")].concat()),
-        &rec(0x06, &chunk),
-        &rec(0x0F, &0u32.to_le_bytes()),
-        &rec(0x02, &[0u8; 20]),
-        &magic[..],
-    ]
-    .concat();
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("huge.mcap");
-    std::fs::write(&path, file).unwrap();
+    let path = mcap_of_one_chunk(
+        dir.path(),
+        "huge.mcap",
+        2_821_266_740_685_002_505,
+        "zstd",
+        &records,
+    );
     let rec = labeler::recording::open(&path).expect("the header is sound");
     let items: Vec<_> = rec.messages(None).expect("stream").collect();
     assert!(items.iter().all(|m| m.is_err()), "{items:?}");

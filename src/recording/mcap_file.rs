@@ -845,6 +845,15 @@ mod tests {
         (got, read)
     }
 
+    /// The stream's /b messages (the oracle of the indexed reads), indexes from 5.
+    fn streamed_b(part: &McapPart) -> Vec<(u64, String, Vec<u8>)> {
+        part.messages(None, 5)
+            .map(|m| m.unwrap())
+            .filter(|m| &*m.topic == "/b")
+            .map(|m| (m.msg_index, m.topic.to_string(), m.data.to_vec()))
+            .collect()
+    }
+
     #[test]
     fn batched_indexed_reads_hand_on_what_the_stream_holds_in_its_order() {
         let (_tmp, part) = small_chunks(true);
@@ -854,12 +863,7 @@ mod tests {
             .chunk_indexes
             .len();
         assert!(chunks > 40, "{chunks} chunks");
-        let streamed: Vec<(u64, String, Vec<u8>)> = part
-            .messages(None, 5)
-            .map(|m| m.unwrap())
-            .filter(|m| &*m.topic == "/b")
-            .map(|m| (m.msg_index, m.topic.to_string(), m.data.to_vec()))
-            .collect();
+        let streamed = streamed_b(&part);
         assert_eq!(streamed.len(), 80);
         for batch in [1, 3, 7, 64, chunks, 10 * chunks] {
             let (got, read) = indexed(&part, batch);
@@ -956,12 +960,7 @@ mod tests {
             .unwrap()
             .chunk_indexes;
         chunks.sort_by_key(|c| c.chunk_start_offset);
-        let streamed: Vec<(u64, String, Vec<u8>)> = part
-            .messages(None, 5)
-            .map(|m| m.unwrap())
-            .filter(|m| &*m.topic == "/b")
-            .map(|m| (m.msg_index, m.topic.to_string(), m.data.to_vec()))
-            .collect();
+        let streamed = streamed_b(&part);
         drop(part);
         // Chunk 25's opcode no longer says "chunk": batches of 10 read chunks 0–19 only.
         let mut bytes = std::fs::read(tmp.path()).unwrap();
