@@ -314,3 +314,28 @@ fn mcap_chunk_declaring_a_huge_uncompressed_size_is_an_error() {
     assert!(items.iter().all(|m| m.is_err()), "{items:?}");
     assert!(!items.is_empty());
 }
+
+/// `fuzz mcap`: a top-level record whose length is u64::MAX overflowed `9 + len` inside
+/// mcap 0.26's linear reader; the stream now ends before it, with an error.
+#[test]
+fn mcap_top_level_record_length_overflow_is_an_error() {
+    let mut file = b"\x89MCAP0\r\n".to_vec();
+    let header = [&4u32.to_le_bytes()[..], b"ros2", &1u32.to_le_bytes(), b"t"].concat();
+    file.push(0x01);
+    file.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    file.extend_from_slice(&header);
+    file.push(0xff);
+    file.extend_from_slice(&u64::MAX.to_le_bytes());
+    file.extend_from_slice(&[0xff; 64]);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("record_overflow.mcap");
+    std::fs::write(&path, &file).unwrap();
+    let Ok(rec) = labeler::recording::open(&path) else {
+        return; // refused on open: as good
+    };
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(
+        !items.is_empty() && items.iter().all(|m| m.is_err()),
+        "{items:?}"
+    );
+}

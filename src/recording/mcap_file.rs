@@ -40,6 +40,11 @@ fn sound_prefix(map: &[u8]) -> usize {
         }
         match end {
             Some(e) => pos = e,
+            // A length that 9 + len overflows: mcap 0.26's linear reader adds it unchecked
+            // (found by fuzz/mcap). Cut before it.
+            None if usize::try_from(len).map_or(true, |l| l.checked_add(pos + 9).is_none()) => {
+                return pos;
+            }
             None => break, // a truncated record: the stream reports it
         }
     }
