@@ -13,11 +13,13 @@ pub(crate) struct McapPart {
     pub(crate) path: String,
     map: Mmap,
     /// Per (chunk offset, channel id): the first and last packet stamp of the channel's
-    /// Velodyne messages in the chunk, noted by [`McapPart::messages_indexed`] while it reads
+    /// Velodyne messages in the chunk, noted by [`McapPart::for_each_indexed`] while it reads
     /// around them; a channel with a message that did not parse has no entry.
     packet_spans: OnceLock<PacketSpans>,
     /// Bytes the message stream may read: [`sound_prefix`], found on the first stream.
     sound_len: OnceLock<usize>,
+    /// The summary statistics' message count (None without one), read on the first stream.
+    counted: OnceLock<Option<u64>>,
 }
 
 /// Length of the file up to its first uncompressed chunk holding a record longer than what
@@ -108,6 +110,7 @@ impl McapPart {
             map,
             packet_spans: OnceLock::new(),
             sound_len: OnceLock::new(),
+            counted: OnceLock::new(),
         })
     }
 
@@ -194,10 +197,13 @@ impl McapPart {
             base_index,
             next_index: 0,
             names: BTreeMap::new(),
-            counted: mcap::Summary::read(&self.map)
-                .ok()
-                .flatten()
-                .and_then(|s| s.stats.map(|st| st.message_count)),
+            // Once per file: a summary's chunk index is parsed whole, and every pass streams.
+            counted: *self.counted.get_or_init(|| {
+                mcap::Summary::read(&self.map)
+                    .ok()
+                    .flatten()
+                    .and_then(|s| s.stats.map(|st| st.message_count))
+            }),
         }
     }
 }
@@ -850,6 +856,16 @@ mod tests {
         (got, read)
     }
 
+    /// The part's chunk indexes in file order.
+    fn chunks_in_order(part: &McapPart) -> Vec<mcap::records::ChunkIndex> {
+        let mut chunks = mcap::Summary::read(&part.map)
+            .unwrap()
+            .unwrap()
+            .chunk_indexes;
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        chunks
+    }
+
     /// The stream's /b messages (the oracle of the indexed reads), indexes from 5.
     fn streamed_b(part: &McapPart) -> Vec<(u64, String, Vec<u8>)> {
         part.messages(None, 5)
@@ -886,11 +902,7 @@ mod tests {
     #[test]
     fn a_recording_damaged_past_the_first_batch_reads_as_its_stream() {
         let (tmp, part) = small_chunks(true);
-        let mut chunks = mcap::Summary::read(&part.map)
-            .unwrap()
-            .unwrap()
-            .chunk_indexes;
-        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let chunks = chunks_in_order(&part);
         assert!(
             chunks.len() > CHUNKS_PER_BATCH + 2,
             "{} chunks",
@@ -929,11 +941,7 @@ mod tests {
     #[test]
     fn a_chunk_hidden_by_a_damaged_opcode_is_counted_by_the_stream() {
         let (tmp, part) = small_chunks(true);
-        let mut chunks = mcap::Summary::read(&part.map)
-            .unwrap()
-            .unwrap()
-            .chunk_indexes;
-        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let chunks = chunks_in_order(&part);
         let sound = part.messages(None, 0).count();
         assert_eq!(sound, 280, "a sound file ends without an error");
         drop(part);
@@ -960,11 +968,7 @@ mod tests {
     #[test]
     fn a_damaged_chunk_stops_the_batches_after_the_last_whole_batch() {
         let (tmp, part) = small_chunks(true);
-        let mut chunks = mcap::Summary::read(&part.map)
-            .unwrap()
-            .unwrap()
-            .chunk_indexes;
-        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let chunks = chunks_in_order(&part);
         let streamed = streamed_b(&part);
         drop(part);
         // Chunk 25's opcode no longer says "chunk": batches of 10 read chunks 0–19 only.
