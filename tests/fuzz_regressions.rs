@@ -339,3 +339,48 @@ fn mcap_top_level_record_length_overflow_is_an_error() {
         "{items:?}"
     );
 }
+
+/// `fuzz mcap`: a zstd chunk whose first record declares 7.2e16 bytes made mcap 0.26's chunk
+/// reader reserve them before checking them against the chunk (an allocation failure
+/// aborts). Such a chunk, zstd or lz4, now ends the stream with an error; the same chunk
+/// with a record that fits reads.
+#[test]
+fn mcap_compressed_chunk_record_longer_than_the_chunk_is_an_error() {
+    use std::io::Write;
+    let record = |len: u64| {
+        let mut r = vec![0x0F]; // data end, which a chunk may not hold: any record will do
+        r.extend_from_slice(&len.to_le_bytes());
+        r.extend_from_slice(&[0u8; 4]);
+        r
+    };
+    let lz4 = |plain: &[u8]| {
+        let mut e = lz4::EncoderBuilder::new().build(Vec::new()).unwrap();
+        e.write_all(plain).unwrap();
+        e.finish().0
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for (compression, long) in [
+        ("zstd", true),
+        ("zstd", false),
+        ("lz4", true),
+        ("lz4", false),
+    ] {
+        let plain = record(if long { 0x0101_0101_0101_0101 } else { 4 });
+        let packed = match compression {
+            "zstd" => zstd::bulk::compress(&plain, 3).unwrap(),
+            _ => lz4(&plain),
+        };
+        let name = format!("{compression}_{long}.mcap");
+        let path = mcap_of_one_chunk(dir.path(), &name, plain.len() as u64, compression, &packed);
+        let rec = labeler::recording::open(&path).expect("the header is sound");
+        let items: Vec<_> = rec.messages(None).expect("stream").collect();
+        if long {
+            assert!(
+                !items.is_empty() && items.iter().all(|m| m.is_err()),
+                "{name}: {items:?}"
+            );
+        } else {
+            assert!(items.iter().all(|m| m.is_ok()), "{name}: {items:?}");
+        }
+    }
+}

@@ -22,8 +22,8 @@ pub(crate) struct McapPart {
     counted: OnceLock<Option<u64>>,
 }
 
-/// Length of the file up to its first uncompressed chunk holding a record longer than what
-/// is left of the chunk's records (the whole file when there is none). mcap 0.26's chunk
+/// Length of the file up to its first chunk holding a record longer than what is left of
+/// the chunk's records (the whole file when there is none). mcap 0.26's chunk
 /// reader adds such a length (up to u64::MAX) to 9 and takes it from the records left, both
 /// unchecked, and panics (found by fuzz/mcap); cut there, the stream ends with an error
 /// where the damage is. A chunk cut off by the end of the file is checked as far as it goes.
@@ -36,7 +36,7 @@ fn sound_prefix(map: &[u8]) -> usize {
             .and_then(|l| l.checked_add(pos + 9))
             .filter(|&e| e <= map.len());
         if opcode == mcap::records::op::CHUNK
-            && !uncompressed_chunk_is_sound(&map[pos + 9..end.unwrap_or(map.len())])
+            && !chunk_is_sound(&map[pos + 9..end.unwrap_or(map.len())])
         {
             return pos;
         }
@@ -53,9 +53,13 @@ fn sound_prefix(map: &[u8]) -> usize {
     map.len()
 }
 
-/// False when a chunk without compression holds a record that runs past its records' end,
-/// or a compressed one declares more than [`ONE_SHOT_LIMIT_BYTES`] uncompressed.
-fn uncompressed_chunk_is_sound(body: &[u8]) -> bool {
+/// False when a chunk holds a record that runs past what is left of its records (for a
+/// compressed chunk: of its declared uncompressed size), or a compressed chunk declares more
+/// than [`ONE_SHOT_LIMIT_BYTES`] uncompressed. mcap 0.26's chunk reader has no record length
+/// limit: it reserves `9 + len` bytes before checking them against the chunk (72 PB aborted
+/// the process, found by fuzz/mcap), so a compressed chunk is decompressed here once to walk
+/// its record headers; the stream decompresses it again.
+fn chunk_is_sound(body: &[u8]) -> bool {
     // start, end time, uncompressed size (u64 each), CRC (u32), compression (u32 length +
     // bytes), records length (u64), records.
     let Some(name_len) = body.get(28..32) else {
@@ -65,16 +69,41 @@ fn uncompressed_chunk_is_sound(body: &[u8]) -> bool {
     let Some(records_at) = name_len.checked_add(32 + 8).filter(|&r| r <= body.len()) else {
         return true;
     };
-    if name_len != 0 {
-        // Compressed: mcap reserves the declared uncompressed size up front, unchecked (2.8e18
-        // bytes aborted the process, found by fuzz/mcap); more than the one-shot limit is
-        // damage here too.
-        let size = u64::from_le_bytes(body[16..24].try_into().expect("8 bytes"));
-        return size <= ONE_SHOT_LIMIT_BYTES;
+    let records_len = u64::from_le_bytes(
+        body[records_at - 8..records_at]
+            .try_into()
+            .expect("8 bytes"),
+    );
+    let records = &body[records_at..];
+    if name_len == 0 {
+        return records_fit(records, records_len);
     }
-    let declared = &body[records_at - 8..records_at];
-    let mut left = u64::from_le_bytes(declared.try_into().expect("8 bytes"));
-    let mut rest = &body[records_at..];
+    let size = u64::from_le_bytes(body[16..24].try_into().expect("8 bytes"));
+    if size > ONE_SHOT_LIMIT_BYTES {
+        // mcap reserves the declared uncompressed size up front, unchecked (2.8e18 bytes
+        // aborted the process, found by fuzz/mcap).
+        return false;
+    }
+    let compressed = &records[..records
+        .len()
+        .min(usize::try_from(records_len).unwrap_or(usize::MAX))];
+    let mut plain = Vec::new();
+    // A decoder error keeps what was decoded before it: the stream fails at the same place.
+    let _ = match &body[32..32 + name_len] {
+        b"zstd" => zstd::stream::read::Decoder::new(compressed).and_then(|d| {
+            std::io::Read::read_to_end(&mut std::io::Read::take(d, size), &mut plain)
+        }),
+        b"lz4" => lz4::Decoder::new(compressed).and_then(|d| {
+            std::io::Read::read_to_end(&mut std::io::Read::take(d, size), &mut plain)
+        }),
+        _ => return true, // an unknown compression: mcap refuses the chunk
+    };
+    records_fit(&plain, size)
+}
+
+/// False when a record among `records` (the bytes at hand of a chunk's `left` declared
+/// bytes) is longer than what is declared left of them.
+fn records_fit(mut rest: &[u8], mut left: u64) -> bool {
     while rest.len() >= 9 && left > 0 {
         let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
         match len.checked_add(9) {
