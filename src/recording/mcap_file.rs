@@ -20,14 +20,23 @@ pub(crate) struct McapPart {
     sound_len: OnceLock<usize>,
     /// The summary statistics' message count (None without one), read on the first stream.
     counted: OnceLock<Option<u64>>,
+    /// Start offsets of the chunks an indexed pass read whole (every chunk of the chunk
+    /// index, set once such a pass succeeded): [`sound_prefix`] need not decompress them.
+    verified: OnceLock<std::collections::BTreeSet<u64>>,
 }
 
 /// Length of the file up to its first chunk holding a record longer than what is left of
 /// the chunk's records (the whole file when there is none). mcap 0.26's chunk
 /// reader adds such a length (up to u64::MAX) to 9 and takes it from the records left, both
 /// unchecked, and panics (found by fuzz/mcap); cut there, the stream ends with an error
-/// where the damage is. A chunk cut off by the end of the file is checked as far as it goes.
-fn sound_prefix(map: &[u8]) -> usize {
+/// where the damage is. A chunk cut off by the end of the file is checked as far as it goes;
+/// the chunks starting at `verified` offsets were read whole already and are not checked.
+fn sound_prefix(map: &[u8], verified: Option<&std::collections::BTreeSet<u64>>) -> usize {
+    use rayon::prelude::*;
+    // The chunks (start, body) up to `cut`, checked in parallel below: a compressed one is
+    // decompressed to be checked, as long as the stream takes to read it.
+    let mut chunks = Vec::new();
+    let mut cut = map.len();
     let mut pos = 8; // magic
     while let (Some(&opcode), Some(len)) = (map.get(pos), map.get(pos + 1..pos + 9)) {
         let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
@@ -36,21 +45,27 @@ fn sound_prefix(map: &[u8]) -> usize {
             .and_then(|l| l.checked_add(pos + 9))
             .filter(|&e| e <= map.len());
         if opcode == mcap::records::op::CHUNK
-            && !chunk_is_sound(&map[pos + 9..end.unwrap_or(map.len())])
+            && !verified.is_some_and(|v| v.contains(&(pos as u64)))
         {
-            return pos;
+            chunks.push((pos, &map[pos + 9..end.unwrap_or(map.len())]));
         }
         match end {
             Some(e) => pos = e,
             // A length that 9 + len overflows: mcap 0.26's linear reader adds it unchecked
             // (found by fuzz/mcap). Cut before it.
             None if usize::try_from(len).map_or(true, |l| l.checked_add(pos + 9).is_none()) => {
-                return pos;
+                cut = pos;
+                break;
             }
             None => break, // a truncated record: the stream reports it
         }
     }
-    map.len()
+    let first_unsound = chunks
+        .par_iter()
+        // One buffer per worker for every compressed chunk: no page faults each.
+        .map_init(Vec::new, |plain, (_, body)| chunk_is_sound(body, plain))
+        .position_first(|sound| !sound);
+    first_unsound.map_or(cut, |k| chunks[k].0)
 }
 
 /// False when a chunk holds a record that runs past what is left of its records (for a
@@ -59,7 +74,7 @@ fn sound_prefix(map: &[u8]) -> usize {
 /// limit: it reserves `9 + len` bytes before checking them against the chunk (72 PB aborted
 /// the process, found by fuzz/mcap), so a compressed chunk is decompressed here once to walk
 /// its record headers; the stream decompresses it again.
-fn chunk_is_sound(body: &[u8]) -> bool {
+fn chunk_is_sound(body: &[u8], plain: &mut Vec<u8>) -> bool {
     // start, end time, uncompressed size (u64 each), CRC (u32), compression (u32 length +
     // bytes), records length (u64), records.
     let Some(name_len) = body.get(28..32) else {
@@ -87,18 +102,27 @@ fn chunk_is_sound(body: &[u8]) -> bool {
     let compressed = &records[..records
         .len()
         .min(usize::try_from(records_len).unwrap_or(usize::MAX))];
-    let mut plain = Vec::new();
-    // A decoder error keeps what was decoded before it: the stream fails at the same place.
-    let _ = match &body[32..32 + name_len] {
-        b"zstd" => zstd::stream::read::Decoder::new(compressed).and_then(|d| {
-            std::io::Read::read_to_end(&mut std::io::Read::take(d, size), &mut plain)
-        }),
-        b"lz4" => lz4::Decoder::new(compressed).and_then(|d| {
-            std::io::Read::read_to_end(&mut std::io::Read::take(d, size), &mut plain)
-        }),
+    plain.clear();
+    plain.reserve(size as usize); // at most 1 GiB (checked above)
+    let name = &body[32..32 + name_len];
+    if name == b"zstd"
+        && zstd::bulk::Decompressor::new()
+            .and_then(|mut z| z.decompress_to_buffer(compressed, plain))
+            .is_ok()
+    {
+        return records_fit(plain, size);
+    }
+    // Damaged data (or lz4): a streaming decoder keeps what it decoded before an error, where
+    // the stream fails too.
+    plain.clear();
+    let _ = match name {
+        b"zstd" => zstd::stream::read::Decoder::new(compressed)
+            .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, size), plain)),
+        b"lz4" => lz4::Decoder::new(compressed)
+            .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, size), plain)),
         _ => return true, // an unknown compression: mcap refuses the chunk
     };
-    records_fit(&plain, size)
+    records_fit(plain, size)
 }
 
 /// False when a record among `records` (the bytes at hand of a chunk's `left` declared
@@ -140,6 +164,7 @@ impl McapPart {
             packet_spans: OnceLock::new(),
             sound_len: OnceLock::new(),
             counted: OnceLock::new(),
+            verified: OnceLock::new(),
         })
     }
 
@@ -190,13 +215,24 @@ impl McapPart {
         ))
     }
 
-    /// Topics with counts and stamps: one streaming pass over the messages.
+    /// Topics with counts and stamps: from the chunk index (chunks read in parallel, records
+    /// borrowed) when every chunk reads and the summary's count agrees, else one streaming
+    /// pass over the messages, which reports the damage.
     pub(crate) fn topics(&self) -> Result<Vec<TopicInfo>, RecordingError> {
         let mut topics: BTreeMap<String, TopicInfo> = self
             .summary_channels()
             .into_iter()
             .map(|(t, ty)| (t.clone(), TopicInfo::new(&t, &ty)))
             .collect();
+        if let Some(indexed) = self.topics_indexed() {
+            for t in indexed {
+                topics
+                    .entry(t.name.clone())
+                    .or_insert_with(|| TopicInfo::new(&t.name, &t.msg_type))
+                    .merge(&t);
+            }
+            return Ok(topics.into_values().collect());
+        }
         for m in self.messages(None, 0) {
             let m = match m {
                 Ok(m) => m,
@@ -212,7 +248,9 @@ impl McapPart {
     }
 
     pub(crate) fn messages(&self, topic: Option<&str>, base_index: u64) -> McapMessages<'_> {
-        let sound = *self.sound_len.get_or_init(|| sound_prefix(&self.map));
+        let sound = *self
+            .sound_len
+            .get_or_init(|| sound_prefix(&self.map, self.verified.get()));
         McapMessages {
             path: &self.path,
             // The indexed passes check every chunk's CRC; so must the stream they fall back
@@ -238,6 +276,71 @@ impl McapPart {
 }
 
 impl McapPart {
+    /// Per channel of the summary: its topic with the count and stamps of its messages, read
+    /// from every chunk of the chunk index in parallel; None when the file has no chunk
+    /// index or statistics, a chunk fails, a record names an unknown channel or the
+    /// statistics count other than the chunks hold.
+    fn topics_indexed(&self) -> Option<Vec<TopicInfo>> {
+        use rayon::prelude::*;
+        let summary = mcap::Summary::read(&self.map).ok()??;
+        let total = summary.stats.as_ref()?.message_count;
+        if summary.chunk_indexes.is_empty() {
+            return None;
+        }
+        let per_channel = |summary: &mcap::Summary, index: &mcap::records::ChunkIndex| {
+            let mut seen = BTreeMap::<u16, TopicInfo>::new();
+            let mut ok = true;
+            let read = for_each_chunk_message(summary, &self.map, index, &mut |m| {
+                let (Some(channel), Ok(stamp_ns)) = (
+                    summary.channels.get(&m.channel_id),
+                    i64::try_from(m.log_time),
+                ) else {
+                    ok = false;
+                    return false;
+                };
+                seen.entry(m.channel_id)
+                    .or_insert_with(|| TopicInfo::new(&channel.topic, &schema_name(channel)))
+                    .add(stamp_ns);
+                true
+            });
+            (read.is_ok() && ok).then_some(seen)
+        };
+        let seen = summary
+            .chunk_indexes
+            .par_iter()
+            .map(|index| per_channel(&summary, index))
+            .try_reduce(BTreeMap::new, |mut a, b| {
+                for (channel, t) in b {
+                    match a.entry(channel) {
+                        std::collections::btree_map::Entry::Occupied(mut e) => {
+                            e.get_mut().merge(&t)
+                        }
+                        std::collections::btree_map::Entry::Vacant(e) => {
+                            e.insert(t);
+                        }
+                    }
+                }
+                Some(a)
+            })?;
+        let read: u64 = seen.values().map(|t| t.count).sum();
+        if read != total {
+            return None;
+        }
+        self.note_verified(&summary);
+        Some(seen.into_values().collect())
+    }
+
+    /// Notes that every chunk of `summary`'s chunk index was read whole.
+    fn note_verified(&self, summary: &mcap::Summary) {
+        let _ = self.verified.set(
+            summary
+                .chunk_indexes
+                .iter()
+                .map(|c| c.chunk_start_offset)
+                .collect(),
+        );
+    }
+
     /// Passes the messages `keep(topic, type)` accepts to `f`, in chunk order, with their
     /// stream index counted from `base_index`. Chunks are decompressed in parallel, a batch of
     /// [`CHUNKS_PER_BATCH`] at a time, and a batch is handed on only once all of it read: what
@@ -352,6 +455,7 @@ impl McapPart {
         if read == total {
             // A second call reads the same file to the same spans.
             let _ = self.packet_spans.set(spans);
+            self.note_verified(&summary);
         }
         IndexedRead::Done { read, total }
     }
@@ -428,6 +532,12 @@ fn for_each_chunk_message(
             &owned
         }
         _ => {
+            // mcap's chunk reader reserves a record's declared length unchecked.
+            if !chunk_is_sound(&map[start + 9..end], &mut Vec::new()) {
+                return Err(McapError::DecompressionError(
+                    "a record runs past the chunk's uncompressed size".into(),
+                ));
+            }
             for m in summary.stream_chunk(map, index)? {
                 let cm = match &m {
                     Ok(m) => ChunkMessage {
@@ -873,6 +983,48 @@ mod tests {
             }
         ));
         assert_eq!(kept, 80);
+    }
+
+    /// Topics read from the chunk index equal those of one streaming pass, zstd and lz4, and
+    /// mark every chunk read whole, which the stream's soundness check then skips.
+    #[test]
+    fn indexed_topics_equal_the_stream() {
+        for compression in [
+            Some(mcap::Compression::Zstd),
+            Some(mcap::Compression::Lz4),
+            None,
+        ] {
+            let (_tmp, part) =
+                small_chunks_with(mcap::WriteOptions::new().compression(compression));
+            let mut streamed: BTreeMap<String, TopicInfo> = BTreeMap::new();
+            for m in part.messages(None, 0) {
+                let m = m.unwrap();
+                streamed
+                    .entry(m.topic.to_string())
+                    .or_insert_with(|| TopicInfo::new(&m.topic, &m.msg_type))
+                    .add(m.log_time_ns);
+            }
+            assert!(part.verified.get().is_none());
+            let indexed = part.topics_indexed().expect("indexed");
+            let as_rows = |t: &TopicInfo| {
+                (
+                    t.name.clone(),
+                    t.msg_type.clone(),
+                    t.count,
+                    t.first_ns,
+                    t.last_ns,
+                )
+            };
+            assert_eq!(
+                indexed.iter().map(as_rows).collect::<Vec<_>>(),
+                streamed.values().map(as_rows).collect::<Vec<_>>(),
+                "{compression:?}"
+            );
+            assert_eq!(indexed.iter().map(|t| t.count).sum::<u64>(), 280);
+            let verified = part.verified.get().expect("noted");
+            assert!(verified.len() > 10, "{}", verified.len());
+            assert_eq!(sound_prefix(&part.map, Some(verified)), part.map.len());
+        }
     }
 
     /// (stream index, topic, payload) of what `for_each_indexed_in` hands on.
