@@ -384,3 +384,52 @@ fn mcap_compressed_chunk_record_longer_than_the_chunk_is_an_error() {
         }
     }
 }
+
+/// `fuzz mcap`: an attachment record whose body ends inside the CRC after a header that
+/// parses made mcap 0.26 slice `body[header..len - 4]` backwards (a panic), at the top level
+/// and inside a chunk. The stream now ends before it with an error.
+#[test]
+fn mcap_attachment_shorter_than_its_crc_is_an_error() {
+    let rec = |op: u8, body: &[u8]| {
+        let mut v = vec![op];
+        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        v.extend_from_slice(body);
+        v
+    };
+    // Times, an empty name, media type "ros2", data length 0, then 3 of the CRC's 4 bytes.
+    let mut body = vec![0u8; 16];
+    body.extend_from_slice(&0u32.to_le_bytes());
+    body.extend_from_slice(&4u32.to_le_bytes());
+    body.extend_from_slice(b"ros2");
+    body.extend_from_slice(&0u64.to_le_bytes());
+    let whole = [&body[..], &[0u8; 4]].concat();
+    body.extend_from_slice(&[0u8; 3]);
+    let dir = tempfile::tempdir().unwrap();
+    let header = [&4u32.to_le_bytes()[..], b"ros2", &1u32.to_le_bytes(), b"t"].concat();
+    let magic = b"\x89MCAP0\r\n";
+    for (name, attachment, short) in [("top.mcap", &body, true), ("top_whole.mcap", &whole, false)]
+    {
+        let file = [
+            &magic[..],
+            &rec(0x01, &header),
+            &rec(0x09, attachment),
+            &rec(0x0F, &0u32.to_le_bytes()),
+            &rec(0x02, &[0u8; 20]),
+            &magic[..],
+        ]
+        .concat();
+        let path = dir.path().join(name);
+        std::fs::write(&path, file).unwrap();
+        let rec = labeler::recording::open(&path).expect("the header is sound");
+        let items: Vec<_> = rec.messages(None).expect("stream").collect();
+        assert_eq!(items.iter().any(|m| m.is_err()), short, "{name}: {items:?}");
+    }
+    let records = rec(0x09, &body);
+    let path = mcap_of_one_chunk(dir.path(), "chunk.mcap", records.len() as u64, "", &records);
+    let rec = labeler::recording::open(&path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(
+        !items.is_empty() && items.iter().all(|m| m.is_err()),
+        "{items:?}"
+    );
+}

@@ -44,6 +44,12 @@ fn sound_prefix(map: &[u8], verified: Option<&std::collections::BTreeSet<u64>>) 
             .ok()
             .and_then(|l| l.checked_add(pos + 9))
             .filter(|&e| e <= map.len());
+        if opcode == mcap::records::op::ATTACHMENT
+            && end.is_some_and(|e| !attachment_is_sound(&map[pos + 9..e]))
+        {
+            cut = pos;
+            break;
+        }
         if opcode == mcap::records::op::CHUNK
             && !verified.is_some_and(|v| v.contains(&(pos as u64)))
         {
@@ -134,7 +140,14 @@ fn records_fit(mut rest: &[u8], mut left: u64) -> bool {
             Some(e) if e <= left => {
                 left -= e;
                 match usize::try_from(e).ok().and_then(|e| rest.get(e..)) {
-                    Some(r) => rest = r,
+                    Some(r) => {
+                        if rest[0] == mcap::records::op::ATTACHMENT
+                            && !attachment_is_sound(&rest[9..e as usize])
+                        {
+                            return false;
+                        }
+                        rest = r;
+                    }
                     None => break, // the file ends inside the record: the stream reports it
                 }
             }
@@ -142,6 +155,29 @@ fn records_fit(mut rest: &[u8], mut left: u64) -> bool {
         }
     }
     true
+}
+
+/// False when an attachment record's body ends before its CRC although its header parses:
+/// mcap 0.26 slices `body[header..len - 4]` unchecked and panics (found by fuzz/mcap). A
+/// header that does not parse is left to mcap, which reports it.
+fn attachment_is_sound(body: &[u8]) -> bool {
+    // log time, create time (u64 each), name, media type (u32 length + UTF-8 each), data
+    // length (u64), data, CRC (u32).
+    let mut at = 16;
+    for _ in 0..2 {
+        let Some(n) = body.get(at..at + 4) else {
+            return true;
+        };
+        let n = u32::from_le_bytes(n.try_into().expect("4 bytes")) as usize;
+        let Some(text) = at.checked_add(4 + n).and_then(|e| body.get(at + 4..e)) else {
+            return true;
+        };
+        if std::str::from_utf8(text).is_err() {
+            return true;
+        }
+        at += 4 + n;
+    }
+    body.len() < at + 8 || body.len() >= at + 8 + 4
 }
 
 type PacketSpans = BTreeMap<(u64, u16), (i64, i64)>;
@@ -591,6 +627,11 @@ fn for_each_chunk_message(
             .ok_or(McapError::UnexpectedEoc)?;
         let body = &rest[9..body_end];
         rest = &rest[body_end..];
+        if opcode == op::ATTACHMENT && !attachment_is_sound(body) {
+            // The stream would panic on it (see `attachment_is_sound`): a chunk read here
+            // whole must be one the stream can read.
+            return Err(McapError::UnexpectedEoc);
+        }
         if opcode != op::MESSAGE {
             continue;
         }
