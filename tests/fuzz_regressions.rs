@@ -433,3 +433,28 @@ fn mcap_attachment_shorter_than_its_crc_is_an_error() {
         "{items:?}"
     );
 }
+
+/// `fuzz mcap`: a zstd chunk whose first block decodes to 0xff bytes (a record header
+/// declaring u64::MAX bytes), followed by a block of a reserved type, overflowed `9 + len` in
+/// mcap 0.26's chunk reader (a panic): mcap's decoder hands out the first block before it
+/// meets the damage, which a one-call decode reports as an error without output. The stream
+/// now ends before the chunk with an error.
+#[test]
+fn mcap_damaged_zstd_chunk_decoding_to_an_overflowing_record_is_an_error() {
+    // A zstd frame: magic, one segment of 4096 bytes (4-byte content size); an RLE block of
+    // 100 × 0xff, then a last block of the reserved type 3.
+    let mut frame = vec![0x28, 0xb5, 0x2f, 0xfd, 0xa0];
+    frame.extend_from_slice(&4096u32.to_le_bytes());
+    let rle = (100u32 << 3) | (1 << 1);
+    frame.extend_from_slice(&rle.to_le_bytes()[..3]);
+    frame.push(0xff);
+    let reserved = (1u32 << 3) | (3 << 1) | 1;
+    frame.extend_from_slice(&reserved.to_le_bytes()[..3]);
+    frame.push(0);
+    assert!(zstd::bulk::decompress(&frame, 1 << 20).is_err(), "the frame is damaged");
+    let dir = tempfile::tempdir().unwrap();
+    let path = mcap_of_one_chunk(dir.path(), "damaged.mcap", 4096, "zstd", &frame);
+    let rec = labeler::recording::open(&path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(!items.is_empty() && items.iter().all(|m| m.is_err()), "{items:?}");
+}

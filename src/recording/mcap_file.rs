@@ -118,16 +118,34 @@ fn chunk_is_sound(body: &[u8], plain: &mut Vec<u8>) -> bool {
     {
         return records_fit(plain, size);
     }
-    // Damaged data (or lz4): a streaming decoder keeps what it decoded before an error, where
-    // the stream fails too.
-    plain.clear();
-    let _ = match name {
-        b"zstd" => zstd::stream::read::Decoder::new(compressed)
-            .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, size), plain)),
-        b"lz4" => lz4::Decoder::new(compressed)
-            .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, size), plain)),
-        _ => return true, // an unknown compression: mcap refuses the chunk
+    let decoder = || -> std::io::Result<Box<dyn std::io::Read + '_>> {
+        Ok(match name {
+            b"zstd" => Box::new(zstd::stream::read::Decoder::new(compressed)?),
+            _ => Box::new(lz4::Decoder::new(compressed)?),
+        })
     };
+    if name != b"zstd" && name != b"lz4" {
+        return true; // an unknown compression: mcap refuses the chunk
+    }
+    plain.clear();
+    let whole = decoder()
+        .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, size), plain));
+    if whole.is_err() {
+        // Damaged data. mcap asks its decoder for a record header, then for the record: a
+        // decoder hands out what it decoded before finding the damage, which one large read
+        // loses with the error. Byte by byte, everything decoded before the error is kept
+        // (damaged chunks only: slow, but a superset of what the stream sees).
+        plain.clear();
+        if let Ok(mut d) = decoder() {
+            let mut byte = [0u8; 1];
+            while (plain.len() as u64) < size {
+                match d.read(&mut byte) {
+                    Ok(1) => plain.push(byte[0]),
+                    _ => break,
+                }
+            }
+        }
+    }
     records_fit(plain, size)
 }
 
@@ -683,11 +701,14 @@ impl McapPart {
         skip: &'a SkipSpan<'a>,
     ) -> Option<SkippingMessages<'a>> {
         let spans = self.packet_spans.get()?;
-        let summary = mcap::Summary::read(&self.map).ok()??;
+        let mut summary = mcap::Summary::read(&self.map).ok()??;
         let total = summary.stats.as_ref()?.message_count;
-        let mut chunks = Vec::with_capacity(summary.chunk_indexes.len());
-        for index in &summary.chunk_indexes {
-            let per_channel = summary.read_message_indexes(&self.map, index).ok()?;
+        // Moved into the plan (held for the whole pass, a few hundred bytes a chunk), their
+        // message index offsets dropped once read.
+        let indexes = std::mem::take(&mut summary.chunk_indexes);
+        let mut chunks = Vec::with_capacity(indexes.len());
+        for mut index in indexes {
+            let per_channel = summary.read_message_indexes(&self.map, &index).ok()?;
             let mut messages = 0u64;
             let mut selected = 0u64;
             let mut span: Option<Option<(i64, i64)>> = None;
@@ -702,8 +723,9 @@ impl McapPart {
                     });
                 }
             }
+            index.message_index_offsets.clear();
             chunks.push(PlannedChunk {
-                index: index.clone(),
+                index,
                 messages,
                 selected,
                 span: span.flatten(),
