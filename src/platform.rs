@@ -15,6 +15,74 @@ pub fn map_readonly(file: &File) -> io::Result<memmap2::Mmap> {
     unsafe { memmap2::Mmap::map(file) }
 }
 
+/// Plain records in memory or, once [`Records::spill_into`] ran, in an unlinked temporary
+/// file mapped read-only. Mapped pages are file-backed: the kernel writes them back and drops
+/// them under pressure, so a long drive's sample series (about 15 MB an hour) do not grow
+/// the run's anonymous memory.
+pub enum Records<T> {
+    Heap(Vec<T>),
+    Mapped {
+        map: memmap2::Mmap,
+        _records: std::marker::PhantomData<T>,
+    },
+}
+
+impl<T: bytemuck::Pod> Records<T> {
+    /// Moves the records into a temporary file in `dir` (unnamed where the OS allows, removed
+    /// at once elsewhere) and maps it; on an error (full disk) they stay in memory.
+    pub fn spill_into(&mut self, dir: &std::path::Path) -> io::Result<()> {
+        let Records::Heap(v) = self else {
+            return Ok(());
+        };
+        if v.is_empty() {
+            return Ok(()); // an empty file cannot be mapped
+        }
+        let mut file = tempfile::tempfile_in(dir)?;
+        io::Write::write_all(&mut file, bytemuck::cast_slice(v))?;
+        // The file is this process's alone (unlinked), so map_readonly's contract holds.
+        let map = map_readonly(&file)?;
+        *self = Records::Mapped {
+            map,
+            _records: std::marker::PhantomData,
+        };
+        Ok(())
+    }
+}
+
+impl<T> From<Vec<T>> for Records<T> {
+    fn from(v: Vec<T>) -> Self {
+        Records::Heap(v)
+    }
+}
+
+impl<T: bytemuck::Pod> std::ops::Deref for Records<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        match self {
+            Records::Heap(v) => v,
+            // A map starts on a page boundary, so any record type is aligned.
+            Records::Mapped { map, .. } => bytemuck::cast_slice(map),
+        }
+    }
+}
+
+impl<T: bytemuck::Pod> Clone for Records<T> {
+    fn clone(&self) -> Self {
+        Records::Heap(self.to_vec())
+    }
+}
+
+impl<T: bytemuck::Pod> std::fmt::Debug for Records<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let at = if matches!(self, Records::Heap(_)) {
+            "memory"
+        } else {
+            "file"
+        };
+        write!(f, "{} records in {at}", self.len())
+    }
+}
+
 /// Hand the allocator's free pages back to the kernel (glibc `malloc_trim`; a no-op with other
 /// C libraries). glibc keeps freed chunks of its arenas resident, and a long run's many
 /// megabyte-sized image buffers, interleaved with the few that live on, left the resident

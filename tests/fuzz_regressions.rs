@@ -451,10 +451,16 @@ fn mcap_damaged_zstd_chunk_decoding_to_an_overflowing_record_is_an_error() {
     let reserved = (1u32 << 3) | (3 << 1) | 1;
     frame.extend_from_slice(&reserved.to_le_bytes()[..3]);
     frame.push(0);
-    assert!(zstd::bulk::decompress(&frame, 1 << 20).is_err(), "the frame is damaged");
+    assert!(
+        zstd::bulk::decompress(&frame, 1 << 20).is_err(),
+        "the frame is damaged"
+    );
     let dir = tempfile::tempdir().unwrap();
     let path = mcap_of_one_chunk(dir.path(), "damaged.mcap", 4096, "zstd", &frame);
     let rec = labeler::recording::open(&path).expect("the header is sound");
     let items: Vec<_> = rec.messages(None).expect("stream").collect();
-    assert!(!items.is_empty() && items.iter().all(|m| m.is_err()), "{items:?}");
+    assert!(
+        !items.is_empty() && items.iter().all(|m| m.is_err()),
+        "{items:?}"
+    );
 }

@@ -53,14 +53,16 @@ pub struct Heading {
 }
 
 /// Longitudinal speed of base_link.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub struct Speed {
     pub stamp_ns: i64,
     pub speed_mps: f64,
 }
 
 /// Yaw rate of base_link, counter-clockwise positive.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub struct YawRate {
     pub stamp_ns: i64,
     pub yaw_rate_rps: f64,

@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 
 use crate::geo::Projector;
+use crate::platform::Records;
 
 use super::inputs::{Heading, Inputs, Speed, YawRate};
 use super::iso3::Iso3;
@@ -31,7 +32,8 @@ pub struct VehiclePose {
     pub sigma_yaw_rad: f64,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 struct BaseSample {
     t_ns: i64,
     e_m: f64,
@@ -44,7 +46,8 @@ struct BaseSample {
     conv_rad: f64,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 struct AttSample {
     t_ns: i64,
     roll_rad: f64,
@@ -68,10 +71,10 @@ fn rotate_cov(var_e: f64, var_n: f64, cov_en: f64, angle_rad: f64) -> (f64, f64,
 /// Interpolable base_link trajectory plus the speed and yaw-rate series.
 #[derive(Debug, Clone)]
 pub struct Trajectory {
-    base: Vec<BaseSample>,
-    att: Vec<AttSample>,
-    speeds: Vec<Speed>,
-    yaw_rates: Vec<YawRate>,
+    base: Records<BaseSample>,
+    att: Records<AttSample>,
+    speeds: Records<Speed>,
+    yaw_rates: Records<YawRate>,
     max_gap_ns: i64,
     /// Fixes not turned into poses, by reason.
     pub skipped: BTreeMap<String, u64>,
@@ -167,14 +170,15 @@ impl Trajectory {
         let max_gap_ns = (max_pose_gap_s * 1e9).round() as i64;
         let att = unwrap_headings(&inputs.headings);
         let mut t = Trajectory {
-            base: Vec::with_capacity(inputs.fixes.len()),
-            att,
-            speeds: inputs.speeds.clone(),
-            yaw_rates: Vec::new(),
+            base: Vec::new().into(),
+            att: att.into(),
+            speeds: inputs.speeds.clone().into(),
+            yaw_rates: Vec::new().into(),
             max_gap_ns,
             skipped: BTreeMap::new(),
         };
-        t.yaw_rates = drop_yaw_rate_spikes(&inputs.yaw_rates, &mut t.skipped);
+        t.yaw_rates = drop_yaw_rate_spikes(&inputs.yaw_rates, &mut t.skipped).into();
+        let mut base: Vec<BaseSample> = Vec::with_capacity(inputs.fixes.len());
         let lever = inputs.extrinsics.gnss_in_base_m;
         for (index, f) in inputs.fixes.iter().enumerate() {
             let proj_err = |e: crate::geo::GeoError| MotionError::Projection {
@@ -198,7 +202,7 @@ impl Trajectory {
             let r = Iso3::from_rpy(roll, pitch, yaw_true - conv_rad, [0.0; 3]);
             let arm = r.rotate(lever);
             let (e_m, n_m) = (e_m - arm[0], n_m - arm[1]);
-            if let Some(p) = t.base.last() {
+            if let Some(p) = base.last() {
                 // Farther than any vehicle goes since the last fix kept: a multipath or
                 // re-acquisition jump, measured against the fixes before it.
                 let dt_s = (f.stamp_ns - p.t_ns) as f64 * 1e-9;
@@ -211,7 +215,7 @@ impl Trajectory {
                 }
             }
             let (var_e, var_n, cov_en) = rotate_cov(f.var_e_m2, f.var_n_m2, f.cov_en_m2, -conv_rad);
-            t.base.push(BaseSample {
+            base.push(BaseSample {
                 t_ns: f.stamp_ns,
                 e_m,
                 n_m,
@@ -222,7 +226,18 @@ impl Trajectory {
                 conv_rad,
             });
         }
+        t.base = base.into();
         Ok(t)
+    }
+
+    /// Moves the sample series into unnamed files in `dir`, mapped (see [`Records`]): what a
+    /// long drive's trajectory holds then leaves anonymous memory. On an error the series
+    /// not yet moved stay in memory.
+    pub fn spill_into(&mut self, dir: &std::path::Path) -> std::io::Result<()> {
+        self.base.spill_into(dir)?;
+        self.att.spill_into(dir)?;
+        self.speeds.spill_into(dir)?;
+        self.yaw_rates.spill_into(dir)
     }
 
     /// Whether the recording gave any speed (CAN, twist).
@@ -441,6 +456,76 @@ mod tests {
         assert!((a[2].yaw_rad - (pi2 - 2.9)).abs() < 1e-12);
         assert!(
             (wrap_pi(lerp(a[0].yaw_rad, a[1].yaw_rad, 0.5)) - std::f64::consts::PI).abs() < 1e-12
+        );
+    }
+
+    /// A trajectory spilled into files answers every query bit for bit as the one in
+    /// memory, and holds its series in the files.
+    #[test]
+    fn spilled_series_answer_as_in_memory() {
+        let n = 2000i64;
+        let base: Vec<BaseSample> = (0..n)
+            .map(|i| BaseSample {
+                t_ns: i * 100_000_000,
+                e_m: (i as f64 * 0.37).sin() * 50.0,
+                n_m: i as f64 * 1.3,
+                u_m: 40.0 + (i % 7) as f64,
+                sigma_e_m: 0.02 + (i % 5) as f64 * 0.01,
+                sigma_n_m: 0.03,
+                cov_en_m2: 1e-4,
+                conv_rad: 0.01,
+            })
+            .collect();
+        let att: Vec<AttSample> = (0..n)
+            .map(|i| AttSample {
+                t_ns: i * 100_000_000 + 3,
+                roll_rad: 0.001 * (i % 3) as f64,
+                pitch_rad: -0.002,
+                yaw_rad: i as f64 * 0.01,
+                sigma_yaw_rad: 0.005,
+            })
+            .collect();
+        let speeds: Vec<Speed> = (0..10 * n)
+            .map(|i| Speed {
+                stamp_ns: i * 10_000_000,
+                speed_mps: 10.0 + (i as f64 * 0.01).cos(),
+            })
+            .collect();
+        let yaw_rates: Vec<YawRate> = (0..10 * n)
+            .map(|i| YawRate {
+                stamp_ns: i * 10_000_000 + 1,
+                yaw_rate_rps: (i as f64 * 0.003).sin() * 0.1,
+            })
+            .collect();
+        let memory = Trajectory {
+            base: base.into(),
+            att: att.into(),
+            speeds: speeds.into(),
+            yaw_rates: yaw_rates.into(),
+            max_gap_ns: 150_000_000,
+            skipped: BTreeMap::new(),
+        };
+        let mut spilled = memory.clone();
+        let dir = tempfile::tempdir().unwrap();
+        spilled.spill_into(dir.path()).unwrap();
+        assert_eq!(format!("{:?}", spilled.speeds), "20000 records in file");
+        assert_eq!(format!("{:?}", memory.speeds), "20000 records in memory");
+        // Unnamed: nothing is left in the folder.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+        let posed = (0..n * 100)
+            .filter(|k| memory.pose_at(k * 2_000_001).is_some())
+            .count();
+        assert!(posed > 45 * n as usize, "{posed}");
+        for k in -5..(n * 100 + 5) {
+            let t = k * 2_000_001;
+            assert_eq!(spilled.pose_at(t), memory.pose_at(t), "{t}");
+            assert_eq!(spilled.speed_at(t), memory.speed_at(t), "{t}");
+            assert_eq!(spilled.yaw_rate_at(t), memory.yaw_rate_at(t), "{t}");
+        }
+        assert_eq!(spilled.span_ns(), memory.span_ns());
+        assert_eq!(
+            spilled.spans_refused_ns(0.001),
+            memory.spans_refused_ns(0.001)
         );
     }
 }

@@ -430,7 +430,11 @@ fn label_recording(
 ) -> Result<RecordingState, LabelError> {
     let cfg = &plan.config;
     let t_open = Phase::start();
-    let drive = open_drive(&f.path, &plan.maps, cfg)?;
+    let mut drive = open_drive(&f.path, &plan.maps, cfg)?;
+    // The trajectory's series grow with the drive: file-backed, they leave anonymous memory.
+    if let Err(e) = drive.trajectory.spill_into(&store.staging_dir) {
+        log::debug!("{}: trajectory kept in memory ({e})", f.id);
+    }
     log::info!("{}: inputs, map and trajectory in {}", f.id, t_open.done());
     let t_label = Phase::start();
     let crs = drive.projector.crs().to_string();
