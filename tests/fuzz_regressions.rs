@@ -173,12 +173,7 @@ fn mcap_of_one_chunk(
     compression: &str,
     records: &[u8],
 ) -> std::path::PathBuf {
-    fn rec(op: u8, body: &[u8]) -> Vec<u8> {
-        let mut v = vec![op];
-        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        v.extend_from_slice(body);
-        v
-    }
+    let rec = mcap_record;
     fn s(x: &str) -> Vec<u8> {
         [&(x.len() as u32).to_le_bytes()[..], x.as_bytes()].concat()
     }
@@ -203,6 +198,25 @@ fn mcap_of_one_chunk(
     let path = dir.join(name);
     std::fs::write(&path, file).unwrap();
     path
+}
+
+/// One MCAP record: opcode, body length (u64 LE), body.
+fn mcap_record(op: u8, body: &[u8]) -> Vec<u8> {
+    let mut v = vec![op];
+    v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    v.extend_from_slice(body);
+    v
+}
+
+/// The message stream of the MCAP file at `path` yields something, and only errors.
+fn assert_stream_only_errors(path: &std::path::Path) {
+    let rec = labeler::recording::open(path).expect("the header is sound");
+    let items: Vec<_> = rec.messages(None).expect("stream").collect();
+    assert!(
+        !items.is_empty() && items.iter().all(|m| m.is_err()),
+        "{}: {items:?}",
+        path.display()
+    );
 }
 
 /// `fuzz mcap`: an uncompressed chunk holding a record whose length is near u64::MAX made
@@ -372,14 +386,11 @@ fn mcap_compressed_chunk_record_longer_than_the_chunk_is_an_error() {
         };
         let name = format!("{compression}_{long}.mcap");
         let path = mcap_of_one_chunk(dir.path(), &name, plain.len() as u64, compression, &packed);
-        let rec = labeler::recording::open(&path).expect("the header is sound");
-        let items: Vec<_> = rec.messages(None).expect("stream").collect();
         if long {
-            assert!(
-                !items.is_empty() && items.iter().all(|m| m.is_err()),
-                "{name}: {items:?}"
-            );
+            assert_stream_only_errors(&path);
         } else {
+            let rec = labeler::recording::open(&path).expect("the header is sound");
+            let items: Vec<_> = rec.messages(None).expect("stream").collect();
             assert!(items.iter().all(|m| m.is_ok()), "{name}: {items:?}");
         }
     }
@@ -390,12 +401,7 @@ fn mcap_compressed_chunk_record_longer_than_the_chunk_is_an_error() {
 /// and inside a chunk. The stream now ends before it with an error.
 #[test]
 fn mcap_attachment_shorter_than_its_crc_is_an_error() {
-    let rec = |op: u8, body: &[u8]| {
-        let mut v = vec![op];
-        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        v.extend_from_slice(body);
-        v
-    };
+    let rec = mcap_record;
     // Times, an empty name, media type "ros2", data length 0, then 3 of the CRC's 4 bytes.
     let mut body = vec![0u8; 16];
     body.extend_from_slice(&0u32.to_le_bytes());
@@ -426,12 +432,7 @@ fn mcap_attachment_shorter_than_its_crc_is_an_error() {
     }
     let records = rec(0x09, &body);
     let path = mcap_of_one_chunk(dir.path(), "chunk.mcap", records.len() as u64, "", &records);
-    let rec = labeler::recording::open(&path).expect("the header is sound");
-    let items: Vec<_> = rec.messages(None).expect("stream").collect();
-    assert!(
-        !items.is_empty() && items.iter().all(|m| m.is_err()),
-        "{items:?}"
-    );
+    assert_stream_only_errors(&path);
 }
 
 /// `fuzz mcap`: a zstd chunk whose first block decodes to 0xff bytes (a record header
@@ -457,10 +458,5 @@ fn mcap_damaged_zstd_chunk_decoding_to_an_overflowing_record_is_an_error() {
     );
     let dir = tempfile::tempdir().unwrap();
     let path = mcap_of_one_chunk(dir.path(), "damaged.mcap", 4096, "zstd", &frame);
-    let rec = labeler::recording::open(&path).expect("the header is sound");
-    let items: Vec<_> = rec.messages(None).expect("stream").collect();
-    assert!(
-        !items.is_empty() && items.iter().all(|m| m.is_err()),
-        "{items:?}"
-    );
+    assert_stream_only_errors(&path);
 }
