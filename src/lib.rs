@@ -17,6 +17,7 @@ pub mod ground;
 pub mod label;
 pub mod map;
 pub mod motion;
+pub mod nn;
 pub mod pipeline;
 pub mod platform;
 pub mod recording;

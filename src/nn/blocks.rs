@@ -1,0 +1,227 @@
+//! Convolutions with circular column padding, the Fire module, and the head whose output is
+//! read as a generalised logistic regression (paper §3).
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, InstanceNorm, InstanceNormConfig, PaddingConfig2d};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+
+/// `x` ([batch, channels, rows, columns]) with `p` columns added on each side, taken from the
+/// other end: the azimuth axis of a 360° scan closes on itself. At most the width.
+pub fn wrap_pad_width(x: Tensor<4>, p: usize) -> Tensor<4> {
+    if p == 0 {
+        return x;
+    }
+    let w = x.dims()[3];
+    assert!(p <= w, "wrap padding of {p} columns on a width of {w}");
+    let left = x.clone().narrow(3, w - p, p);
+    let right = x.clone().narrow(3, 0, p);
+    Tensor::cat(vec![left, x, right], 3)
+}
+
+/// A k × k convolution (k odd, stride 1) keeping the image size: rows zero-padded, columns
+/// wrapped.
+#[derive(Module, Debug)]
+pub struct WrapConv {
+    conv: Conv2d,
+    pad: usize,
+}
+
+impl WrapConv {
+    pub fn new(channels: [usize; 2], kernel: usize, device: &Device) -> WrapConv {
+        assert!(kernel % 2 == 1, "kernel {kernel} is not odd");
+        let pad = kernel / 2;
+        let conv = Conv2dConfig::new(channels, [kernel, kernel])
+            .with_padding(PaddingConfig2d::Explicit(pad, 0, pad, 0))
+            .init(device);
+        WrapConv { conv, pad }
+    }
+
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.conv.forward(wrap_pad_width(x, self.pad))
+    }
+}
+
+/// A convolution, then BatchNorm, then ReLU: the paper puts a BatchNorm after every
+/// convolution.
+#[derive(Module, Debug)]
+struct ConvBnRelu {
+    conv: WrapConv,
+    bn: BatchNorm,
+}
+
+impl ConvBnRelu {
+    fn new(channels: [usize; 2], kernel: usize, device: &Device) -> ConvBnRelu {
+        ConvBnRelu {
+            conv: WrapConv::new(channels, kernel, device),
+            bn: BatchNormConfig::new(channels[1]).init(device),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        relu(self.bn.forward(self.conv.forward(x)))
+    }
+}
+
+/// SqueezeNet's Fire module as SqueezeSeg uses it: a 1 × 1 squeeze to `squeeze` channels,
+/// then 1 × 1 and 3 × 3 expansions of `expand` channels each, concatenated (2 × `expand`
+/// out).
+#[derive(Module, Debug)]
+pub struct Fire {
+    squeeze: ConvBnRelu,
+    expand1: ConvBnRelu,
+    expand3: ConvBnRelu,
+}
+
+impl Fire {
+    pub fn new(input: usize, squeeze: usize, expand: usize, device: &Device) -> Fire {
+        Fire {
+            squeeze: ConvBnRelu::new([input, squeeze], 1, device),
+            expand1: ConvBnRelu::new([squeeze, expand], 1, device),
+            expand3: ConvBnRelu::new([squeeze, expand], 3, device),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let s = self.squeeze.forward(x);
+        Tensor::cat(
+            vec![self.expand1.forward(s.clone()), self.expand3.forward(s)],
+            1,
+        )
+    }
+}
+
+/// RoadSeg's head: an affine InstanceNorm, then the sum over channels, one logit per pixel
+/// ([batch, 1, rows, columns]). Each channel's normalised feature times its InstanceNorm
+/// weight is one term of a logistic regression, its bias one α of the paper's masses (§3).
+#[derive(Module, Debug)]
+pub struct Head {
+    norm: InstanceNorm,
+}
+
+impl Head {
+    pub fn new(channels: usize, device: &Device) -> Head {
+        Head {
+            norm: InstanceNormConfig::new(channels).init(device),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.norm.forward(x).sum_dim(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::Param;
+    use burn::tensor::{Distribution, TensorData};
+
+    fn values(t: Tensor<4>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    fn random(shape: [usize; 4], device: &Device) -> Tensor<4> {
+        Tensor::random(shape, Distribution::Normal(0.0, 1.0), device)
+    }
+
+    #[test]
+    fn wrap_padding_takes_columns_from_the_other_end() {
+        let device = Device::flex();
+        let (b, c, h, w, p) = (2, 3, 4, 7, 2);
+        let x = random([b, c, h, w], &device);
+        let got = values(wrap_pad_width(x.clone(), p));
+        let x = values(x);
+        let wp = w + 2 * p;
+        assert_eq!(got.len(), b * c * h * wp);
+        for plane in 0..b * c * h {
+            for j in 0..wp {
+                let src = (j + w - p) % w; // brute force: column j of the padded row
+                assert_eq!(
+                    got[plane * wp + j],
+                    x[plane * w + src],
+                    "row {plane} col {j}"
+                );
+            }
+        }
+    }
+
+    /// With circular column padding a convolution commutes with rotating the scan; with zero
+    /// padding it does not (so the check can fail).
+    #[test]
+    fn wrapped_convolution_and_fire_commute_with_rotating_the_scan() {
+        let device = Device::flex();
+        let x = random([1, 4, 5, 16], &device);
+        let rotated = x.clone().roll_dim(5, 3);
+        let max_diff = |a: Tensor<4>, b: Tensor<4>| {
+            values(a)
+                .iter()
+                .zip(values(b))
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max)
+        };
+        let conv = WrapConv::new([4, 6], 3, &device);
+        let d = max_diff(
+            conv.forward(rotated.clone()),
+            conv.forward(x.clone()).roll_dim(5, 3),
+        );
+        assert!(d < 1e-5, "{d}");
+        let fire = Fire::new(4, 3, 5, &device);
+        let y = fire.forward(x.clone());
+        assert_eq!(y.dims(), [1, 10, 5, 16]);
+        let d = max_diff(fire.forward(rotated.clone()), y.roll_dim(5, 3));
+        assert!(d < 1e-5, "{d}");
+        let zero_padded = Conv2dConfig::new([4, 6], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&device);
+        let d = max_diff(
+            zero_padded.forward(rotated),
+            zero_padded.forward(x).roll_dim(5, 3),
+        );
+        assert!(d > 1e-3, "zero padding commuted: {d}");
+    }
+
+    /// The head against its closed form: per sample and channel, (x − mean) / √(var + ε)
+    /// (biased variance) times γ plus β, summed over channels.
+    #[test]
+    fn head_is_the_sum_of_affine_normalised_channels() {
+        let device = Device::flex();
+        let (b, c, h, w) = (2, 3, 4, 5);
+        let mut head = Head::new(c, &device);
+        let gamma = [0.5f32, -1.25, 2.0];
+        let beta = [0.1f32, 0.2, -0.7];
+        head.norm.gamma = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(gamma.to_vec(), [c]),
+            &device,
+        )));
+        head.norm.beta = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(beta.to_vec(), [c]),
+            &device,
+        )));
+        let x = random([b, c, h, w], &device);
+        let got = values(head.forward(x.clone()));
+        let x = values(x);
+        let n = h * w;
+        let mut want = vec![0.0f64; b * n];
+        for s in 0..b {
+            for k in 0..c {
+                let plane = &x[(s * c + k) * n..(s * c + k + 1) * n];
+                let mean = plane.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+                let var = plane
+                    .iter()
+                    .map(|&v| (v as f64 - mean).powi(2))
+                    .sum::<f64>()
+                    / n as f64;
+                for (i, &v) in plane.iter().enumerate() {
+                    want[s * n + i] +=
+                        (v as f64 - mean) / (var + 1e-5).sqrt() * gamma[k] as f64 + beta[k] as f64;
+                }
+            }
+        }
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            assert!((*g as f64 - w).abs() < 1e-4, "{g} vs {w}");
+        }
+    }
+}
