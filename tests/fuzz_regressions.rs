@@ -62,6 +62,26 @@ fn pcd_header_overflow_and_empty_points_are_errors() {
     assert!(read_pcd(big.as_bytes()).is_err());
 }
 
+/// An OpenDRIVE document of one straight road `id` of `length_m` with one right lane whose
+/// `<width>` records are `widths`.
+fn one_lane_road(id: u32, length_m: u32, widths: &str) -> String {
+    format!(
+        r#"<?xml version="1.0"?>
+<OpenDRIVE>
+  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
+  <road name="" length="{length_m}" id="{id}" junction="-1">
+    <planView><geometry s="0" x="0" y="0" hdg="0" length="{length_m}"><line/></geometry></planView>
+    <lanes>
+      <laneSection s="0">
+        <center><lane id="0" type="driving" level="false"/></center>
+        <right><lane id="-1" type="driving" level="false">{widths}</lane></right>
+      </laneSection>
+    </lanes>
+  </road>
+</OpenDRIVE>"#
+    )
+}
+
 /// `fuzz opendrive`: a lane width polynomial with a coefficient of 2e19 keeps every chord
 /// outside the tolerance, and the refinement, limited only by depth 40, split 2^40 times (a
 /// hang), then the strip validity check, quadratic in the outline, ran on 40 000 points.
@@ -69,23 +89,11 @@ fn pcd_header_overflow_and_empty_points_are_errors() {
 #[test]
 fn opendrive_runaway_width_polynomial_is_bounded() {
     use labeler::map::opendrive::read_document;
-    let xodr = r#"<?xml version="1.0"?>
-<OpenDRIVE>
-  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
-  <road name="" length="100" id="0" junction="-1">
-    <planView><geometry s="0" x="0" y="0" hdg="0" length="100"><line/></geometry></planView>
-    <lanes>
-      <laneSection s="0">
-        <center><lane id="0" type="driving" level="false"/></center>
-        <right>
-          <lane id="-1" type="driving" level="false">
-            <width sOffset="0" a="3.3" b="0.3" c="0.04" d="-2e19"/>
-          </lane>
-        </right>
-      </laneSection>
-    </lanes>
-  </road>
-</OpenDRIVE>"#;
+    let xodr = one_lane_road(
+        0,
+        100,
+        r#"<width sOffset="0" a="3.3" b="0.3" c="0.04" d="-2e19"/>"#,
+    );
     // Read: refused, naming the lane and how far the width reaches.
     let err = read_document(xodr.as_bytes()).unwrap_err().to_string();
     assert!(
@@ -110,23 +118,7 @@ fn opendrive_runaway_width_polynomial_is_bounded() {
 #[test]
 fn opendrive_lane_width_far_from_the_reference_line_is_refused() {
     use labeler::map::opendrive::read_document;
-    let doc = |widths: &str| {
-        format!(
-            r#"<?xml version="1.0"?>
-<OpenDRIVE>
-  <header revMajor="1" revMinor="4"><geoReference><![CDATA[+proj=tmerc +lat_0=37.4 +lon_0=-122.0]]></geoReference></header>
-  <road name="" length="20" id="7" junction="-1">
-    <planView><geometry s="0" x="0" y="0" hdg="0" length="20"><line/></geometry></planView>
-    <lanes>
-      <laneSection s="0">
-        <center><lane id="0" type="driving" level="false"/></center>
-        <right><lane id="-1" type="driving" level="false">{widths}</lane></right>
-      </laneSection>
-    </lanes>
-  </road>
-</OpenDRIVE>"#
-        )
-    };
+    let doc = |widths: &str| one_lane_road(7, 20, widths);
     let ok = doc(r#"<width sOffset="0" a="3.5" b="0" c="0" d="0"/>"#);
     assert!(read_document(ok.as_bytes()).is_ok());
     let jump = doc(
