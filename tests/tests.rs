@@ -17,6 +17,7 @@ mod ground_sim;
 mod label_run;
 mod mapper_sim;
 mod motion_sim;
+mod nn_fixture;
 mod pipeline_lib;
 mod python_loader;
 mod roadmap_sim;

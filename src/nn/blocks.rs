@@ -2,9 +2,10 @@
 //! read as a generalised logistic regression (paper §3).
 
 use burn::module::Module;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::pool::MaxPool2dConfig;
 use burn::nn::{BatchNorm, BatchNormConfig, InstanceNorm, InstanceNormConfig, PaddingConfig2d};
-use burn::tensor::activation::relu;
+use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Tensor};
 
 /// `x` ([batch, channels, rows, columns]) with `p` columns added on each side, taken from the
@@ -20,8 +21,20 @@ pub fn wrap_pad_width(x: Tensor<4>, p: usize) -> Tensor<4> {
     Tensor::cat(vec![left, x, right], 3)
 }
 
-/// A k × k convolution (k odd, stride 1) keeping the image size: rows zero-padded, columns
-/// wrapped.
+/// A k × k max-pool (k odd) with row stride 1 and column stride `stride_w`: rows padded, columns
+/// wrapped, so the width becomes ⌊(w − 1) / stride_w⌋ + 1 (1800 → 900 for stride 2). Its
+/// inputs follow a ReLU, so the row padding's value (0) never wins over a real one.
+pub fn wrap_max_pool(x: Tensor<4>, kernel: usize, stride_w: usize) -> Tensor<4> {
+    let pad = kernel / 2;
+    MaxPool2dConfig::new([kernel, kernel])
+        .with_strides([1, stride_w])
+        .with_padding(PaddingConfig2d::Explicit(pad, 0, pad, 0))
+        .init()
+        .forward(wrap_pad_width(x, pad))
+}
+
+/// A k × k convolution (k odd) with rows zero-padded and columns wrapped: stride 1 keeps the
+/// image size, column stride 2 halves the width (rounding up).
 #[derive(Module, Debug)]
 pub struct WrapConv {
     conv: Conv2d,
@@ -30,9 +43,20 @@ pub struct WrapConv {
 
 impl WrapConv {
     pub fn new(channels: [usize; 2], kernel: usize, device: &Device) -> WrapConv {
+        WrapConv::strided(channels, kernel, 1, device)
+    }
+
+    /// Column stride `stride_w` (rows keep stride 1: the paper only downsamples horizontally).
+    pub fn strided(
+        channels: [usize; 2],
+        kernel: usize,
+        stride_w: usize,
+        device: &Device,
+    ) -> WrapConv {
         assert!(kernel % 2 == 1, "kernel {kernel} is not odd");
         let pad = kernel / 2;
         let conv = Conv2dConfig::new(channels, [kernel, kernel])
+            .with_stride([1, stride_w])
             .with_padding(PaddingConfig2d::Explicit(pad, 0, pad, 0))
             .init(device);
         WrapConv { conv, pad }
@@ -46,20 +70,29 @@ impl WrapConv {
 /// A convolution, then BatchNorm, then ReLU: the paper puts a BatchNorm after every
 /// convolution.
 #[derive(Module, Debug)]
-struct ConvBnRelu {
+pub struct ConvBnRelu {
     conv: WrapConv,
     bn: BatchNorm,
 }
 
 impl ConvBnRelu {
-    fn new(channels: [usize; 2], kernel: usize, device: &Device) -> ConvBnRelu {
+    pub fn new(channels: [usize; 2], kernel: usize, device: &Device) -> ConvBnRelu {
+        ConvBnRelu::strided(channels, kernel, 1, device)
+    }
+
+    pub fn strided(
+        channels: [usize; 2],
+        kernel: usize,
+        stride_w: usize,
+        device: &Device,
+    ) -> ConvBnRelu {
         ConvBnRelu {
-            conv: WrapConv::new(channels, kernel, device),
+            conv: WrapConv::strided(channels, kernel, stride_w, device),
             bn: BatchNormConfig::new(channels[1]).init(device),
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         relu(self.bn.forward(self.conv.forward(x)))
     }
 }
@@ -92,6 +125,75 @@ impl Fire {
     }
 }
 
+/// SqueezeSeg's Fire-deconvolution: a 1 × 1 squeeze, a transposed convolution doubling the
+/// width (kernel 1 × 4, stride (1, 2)), then the Fire expansions (2 × `expand` out). The
+/// transposed convolution runs on the input with one wrapped column on each side and keeps the
+/// 2w middle columns, so the columns that a zero-padded one would drop at either edge land on
+/// the other side: the circular form of PyTorch's `padding = 1`.
+#[derive(Module, Debug)]
+pub struct FireDeconv {
+    squeeze: ConvBnRelu,
+    deconv: ConvTranspose2d,
+    deconv_bn: BatchNorm,
+    expand1: ConvBnRelu,
+    expand3: ConvBnRelu,
+}
+
+impl FireDeconv {
+    pub fn new(input: usize, squeeze: usize, expand: usize, device: &Device) -> FireDeconv {
+        FireDeconv {
+            squeeze: ConvBnRelu::new([input, squeeze], 1, device),
+            deconv: ConvTranspose2dConfig::new([squeeze, squeeze], [1, 4])
+                .with_stride([1, 2])
+                .init(device),
+            deconv_bn: BatchNormConfig::new(squeeze).init(device),
+            expand1: ConvBnRelu::new([squeeze, expand], 1, device),
+            expand3: ConvBnRelu::new([squeeze, expand], 3, device),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let s = self.squeeze.forward(x);
+        let w = s.dims()[3];
+        // Column i of the padded input is column i − 1 of s; its taps land at 2i .. 2i + 3,
+        // that is at 2(i − 1) + 2 .. + 5 of the full output: keep columns 3 .. 3 + 2w.
+        let up = self
+            .deconv
+            .forward(wrap_pad_width(s, 1))
+            .narrow(3, 3, 2 * w);
+        let up = relu(self.deconv_bn.forward(up));
+        Tensor::cat(
+            vec![self.expand1.forward(up.clone()), self.expand3.forward(up)],
+            1,
+        )
+    }
+}
+
+/// SqueezeSegV2's context aggregation module: a 7 × 7 max-pool (stride 1), a 1 × 1 convolution
+/// to channels / 16 with ReLU, one back with a sigmoid, and the input scaled by it (no
+/// BatchNorm, as in SqueezeSegV2).
+#[derive(Module, Debug)]
+pub struct Cam {
+    reduce: Conv2d,
+    expand: Conv2d,
+}
+
+impl Cam {
+    pub fn new(channels: usize, device: &Device) -> Cam {
+        let inner = (channels / 16).max(1);
+        Cam {
+            reduce: Conv2dConfig::new([channels, inner], [1, 1]).init(device),
+            expand: Conv2dConfig::new([inner, channels], [1, 1]).init(device),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let pooled = wrap_max_pool(x.clone(), 7, 1);
+        let gate = sigmoid(self.expand.forward(relu(self.reduce.forward(pooled))));
+        x * gate
+    }
+}
+
 /// RoadSeg's head: an affine InstanceNorm, then the sum over channels, one logit per pixel
 /// ([batch, 1, rows, columns]). Each channel's normalised feature times its InstanceNorm
 /// weight is one term of a logistic regression, its bias one α of the paper's masses (§3).
@@ -109,6 +211,28 @@ impl Head {
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         self.norm.forward(x).sum_dim(1)
+    }
+
+    /// The per-channel terms w_j = γ_j·φ_j + β_j whose sum is the logit ([batch, channels,
+    /// rows, columns]): the GLR weights the masses are read from.
+    pub fn terms(&self, x: Tensor<4>) -> Tensor<4> {
+        self.norm.forward(x)
+    }
+
+    /// The InstanceNorm weights γ_j: the GLR coefficients of the normalised features.
+    pub fn weights(&self) -> Vec<f32> {
+        match &self.norm.gamma {
+            Some(g) => g.val().into_data().try_to_vec::<f32>().unwrap_or_default(),
+            None => Vec::new(),
+        }
+    }
+
+    /// The InstanceNorm biases β_j: the paper's "vanilla" α.
+    pub fn biases(&self) -> Vec<f32> {
+        match &self.norm.beta {
+            Some(b) => b.val().into_data().try_to_vec::<f32>().unwrap_or_default(),
+            None => Vec::new(),
+        }
     }
 }
 

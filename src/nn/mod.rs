@@ -7,5 +7,11 @@
 //! output (tested).
 
 pub mod blocks;
+pub mod model;
+pub mod roadseg;
+pub mod tnet;
 
-pub use blocks::{wrap_pad_width, Fire, Head, WrapConv};
+pub use blocks::{wrap_max_pool, wrap_pad_width, Cam, Fire, FireDeconv, Head, WrapConv};
+pub use model::{load_pytorch_weights, AlphaFrom, ModelInfo, NetworkModel, NnError};
+pub use roadseg::{input_tensor, Features, Network, RoadSeg, SqueezeSegV2, Variant};
+pub use tnet::TNet;

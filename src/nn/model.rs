@@ -1,0 +1,450 @@
+//! Network model files and the networks as mass sources (paper §3).
+//!
+//! A model file is one safetensors file (schemas/roadseg_model.md): the weights under the
+//! PyTorch names of scripts/make_nn_fixture.py's modules (so `safetensors.torch.load_file`
+//! gives a state_dict those modules load), and string metadata: kind, version, variant, width
+//! divisor, input channels, normalisation, α and the training provenance. It is validated on
+//! load; weights must match the variant one to one.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use burn::module::Module;
+use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use super::roadseg::{input_tensor, Network, Variant};
+use crate::evidential::glr::optimal_alpha;
+use crate::evidential::{m_lr, Mass, MassSource};
+
+/// Layout version of the model file.
+pub const MODEL_VERSION: u32 = 1;
+/// The `kind` metadata value.
+pub const MODEL_KIND: &str = "network";
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum NnError {
+    #[error("{path}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a safetensors model file: {message}")]
+    Format { path: String, message: String },
+    #[error("{path}: metadata {key:?}: {message}")]
+    Metadata {
+        path: String,
+        key: &'static str,
+        message: String,
+    },
+    #[error("{path}: weights do not fit a {variant} network: {message}")]
+    Weights {
+        path: String,
+        variant: String,
+        message: String,
+    },
+    #[error("{what}: {found} values, expected {expected} ({rows} × {cols} × {channels})")]
+    Shape {
+        what: String,
+        found: usize,
+        expected: usize,
+        rows: usize,
+        cols: usize,
+        channels: usize,
+    },
+}
+
+/// Where the masses' α came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlphaFrom {
+    /// The head's InstanceNorm biases (the paper's "vanilla" masses).
+    Vanilla,
+    /// Denœux's optimum over the training split's valid pixels.
+    Training,
+    /// Denœux's optimum over other (unlabelled) scans.
+    Unlabelled,
+}
+
+/// What a model file says of itself, beside its weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelInfo {
+    pub variant: String,
+    pub width_divisor: usize,
+    /// Input channel names, in order (schemas/dataset.md names).
+    pub channels: Vec<String>,
+    /// "input_batchnorm": raw channels in, normalised by the network's first layer.
+    pub normalisation: String,
+    /// α per head channel (RoadSeg) with Σα equal to the sum of the head's biases.
+    pub alpha: Vec<f64>,
+    pub alpha_from: AlphaFrom,
+    /// Provenance (dataset, scans, epochs, seed, validation F1…), free-form JSON.
+    pub trained_on: serde_json::Value,
+    /// labeler version that wrote the file.
+    pub labeler: String,
+}
+
+/// A network with its description: what `--models` loads from a `.safetensors` file.
+#[derive(Debug)]
+pub struct NetworkModel {
+    pub variant: Variant,
+    pub info: ModelInfo,
+    pub net: Network,
+    name: String,
+    device: Device,
+}
+
+/// The InstanceNorm's affine parameters are `weight`/`bias` in PyTorch, `gamma`/`beta` here;
+/// burn-store 0.22's PyTorch adapter renames them for BatchNorm but not for InstanceNorm.
+const HEAD_TO_BURN: [(&str, &str); 2] = [
+    (r"^head\.norm\.weight$", "head.norm.gamma"),
+    (r"^head\.norm\.bias$", "head.norm.beta"),
+];
+const HEAD_TO_TORCH: [(&str, &str); 2] = [
+    (r"^head\.norm\.gamma$", "head.norm.weight"),
+    (r"^head\.norm\.beta$", "head.norm.bias"),
+];
+
+/// Load PyTorch-named weights (a state_dict saved with `safetensors.torch.save_file`) into
+/// `module`, requiring every tensor of the module and no other.
+pub fn load_pytorch_weights<M: Module + ModuleSnapshot>(
+    module: &mut M,
+    path: &Path,
+    variant: &str,
+) -> Result<(), NnError> {
+    let shown = path.display().to_string();
+    let mut store = SafetensorsStore::from_file(path)
+        .with_from_adapter(PyTorchToBurnAdapter)
+        .allow_partial(true);
+    for (from, to) in HEAD_TO_BURN {
+        store = store.with_key_remapping(from, to);
+    }
+    let result = module.load_from(&mut store).map_err(|e| NnError::Format {
+        path: shown.clone(),
+        message: e.to_string(),
+    })?;
+    let mut problems = Vec::new();
+    if !result.errors.is_empty() {
+        problems.push(format!(
+            "{} tensors of the wrong shape or type: {:?}",
+            result.errors.len(),
+            first(&result.errors)
+        ));
+    }
+    if !result.missing.is_empty() {
+        let names: Vec<&String> = result.missing.iter().map(|(n, _)| n).collect();
+        problems.push(format!(
+            "{} tensors missing: {:?}",
+            names.len(),
+            first(&names)
+        ));
+    }
+    if !result.unused.is_empty() {
+        problems.push(format!(
+            "{} tensors not in the network: {:?}",
+            result.unused.len(),
+            first(&result.unused)
+        ));
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(NnError::Weights {
+            path: shown,
+            variant: variant.to_string(),
+            message: problems.join("; "),
+        })
+    }
+}
+
+fn first<T>(v: &[T]) -> &[T] {
+    &v[..v.len().min(5)]
+}
+
+impl NetworkModel {
+    /// A freshly initialised network (burn's default initialisers, seeded by the device's RNG).
+    pub fn new(variant: Variant, width_divisor: usize, device: &Device) -> NetworkModel {
+        let net = Network::new(variant, width_divisor, device);
+        let mut model = NetworkModel {
+            variant,
+            info: ModelInfo {
+                variant: variant.to_string(),
+                width_divisor,
+                channels: variant
+                    .features()
+                    .channel_names()
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect(),
+                normalisation: "input_batchnorm".to_string(),
+                alpha: Vec::new(),
+                alpha_from: AlphaFrom::Vanilla,
+                trained_on: serde_json::Value::Null,
+                labeler: env!("CARGO_PKG_VERSION").to_string(),
+            },
+            net,
+            name: variant.to_string(),
+            device: device.clone(),
+        };
+        model.set_alpha_vanilla();
+        model
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// α = the head's biases (RoadSeg); empty for SqueezeSegV2, whose one logit is its
+    /// only weight of evidence.
+    pub fn set_alpha_vanilla(&mut self) {
+        self.info.alpha = match &self.net {
+            Network::RoadSeg(r) => r.head().biases().iter().map(|&b| b as f64).collect(),
+            Network::SqueezeSegV2(_) => Vec::new(),
+        };
+        self.info.alpha_from = AlphaFrom::Vanilla;
+    }
+
+    /// Denœux's optimal α from the mean normalised head features φ̄_j over a set of pixels.
+    pub fn set_alpha_from_means(&mut self, phi_means: &[f64], from: AlphaFrom) {
+        if let Network::RoadSeg(r) = &self.net {
+            let gamma: Vec<f64> = r.head().weights().iter().map(|&g| g as f64).collect();
+            let beta0: f64 = r.head().biases().iter().map(|&b| b as f64).sum();
+            self.info.alpha = optimal_alpha(beta0, &gamma, phi_means);
+            self.info.alpha_from = from;
+        }
+    }
+
+    /// Save atomically (temporary name, then rename), weights under PyTorch names.
+    pub fn save(&self, path: &Path) -> Result<(), NnError> {
+        let shown = path.display().to_string();
+        let tmp = crate::dataset::temp_path(path);
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|source| NnError::Io {
+                path: shown.clone(),
+                source,
+            })?;
+        }
+        let info = serde_json::to_string(&self.info).expect("model info serialises");
+        let mut store = SafetensorsStore::from_file(&tmp)
+            .with_to_adapter(BurnToPyTorchAdapter)
+            .metadata("kind", MODEL_KIND)
+            .metadata("version", MODEL_VERSION.to_string())
+            .metadata("labeler", info);
+        for (from, to) in HEAD_TO_TORCH {
+            store = store.with_key_remapping(from, to);
+        }
+        let saved = match &self.net {
+            Network::RoadSeg(n) => n.save_into(&mut store),
+            Network::SqueezeSegV2(n) => n.save_into(&mut store),
+        };
+        let result = saved
+            .map_err(|e| NnError::Format {
+                path: shown.clone(),
+                message: e.to_string(),
+            })
+            .and_then(|()| {
+                std::fs::rename(&tmp, path).map_err(|source| NnError::Io {
+                    path: shown.clone(),
+                    source,
+                })
+            });
+        if result.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        result
+    }
+
+    /// Load and validate a model file.
+    pub fn load(path: &Path, device: &Device) -> Result<NetworkModel, NnError> {
+        let shown = path.display().to_string();
+        let meta = read_metadata(path)?;
+        let get = |key: &'static str| {
+            meta.get(key).ok_or_else(|| NnError::Metadata {
+                path: shown.clone(),
+                key,
+                message: "missing".to_string(),
+            })
+        };
+        let kind = get("kind")?;
+        if kind != MODEL_KIND {
+            return Err(NnError::Metadata {
+                path: shown,
+                key: "kind",
+                message: format!("{kind:?}, expected {MODEL_KIND:?}"),
+            });
+        }
+        let version = get("version")?;
+        if version.parse::<u32>().ok() != Some(MODEL_VERSION) {
+            return Err(NnError::Metadata {
+                path: shown,
+                key: "version",
+                message: format!("{version:?}, this labeler reads version {MODEL_VERSION}"),
+            });
+        }
+        let info: ModelInfo =
+            serde_json::from_str(get("labeler")?).map_err(|e| NnError::Metadata {
+                path: shown.clone(),
+                key: "labeler",
+                message: e.to_string(),
+            })?;
+        let bad = |message: String| NnError::Metadata {
+            path: shown.clone(),
+            key: "labeler",
+            message,
+        };
+        let variant: Variant = info.variant.parse().map_err(bad)?;
+        if ![1, 2, 4].contains(&info.width_divisor) {
+            return Err(bad(format!(
+                "width_divisor {}, expected 1, 2 or 4",
+                info.width_divisor
+            )));
+        }
+        let want: Vec<&str> = variant.features().channel_names();
+        if info.channels != want {
+            return Err(bad(format!(
+                "channels {:?}, a {variant} network reads {want:?}",
+                info.channels
+            )));
+        }
+        let mut net = Network::new(variant, info.width_divisor, device);
+        match &mut net {
+            Network::RoadSeg(n) => load_pytorch_weights(n, path, &info.variant)?,
+            Network::SqueezeSegV2(n) => load_pytorch_weights(n, path, &info.variant)?,
+        }
+        let mut model = NetworkModel {
+            variant,
+            info: info.clone(),
+            net,
+            name: path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| info.variant.clone()),
+            device: device.clone(),
+        };
+        let heads = match &model.net {
+            Network::RoadSeg(r) => r.head().biases(),
+            Network::SqueezeSegV2(_) => Vec::new(),
+        };
+        if info.alpha.len() != heads.len() || info.alpha.iter().any(|a| !a.is_finite()) {
+            return Err(bad(format!(
+                "alpha has {} values (finite?), the head has {} channels",
+                info.alpha.len(),
+                heads.len()
+            )));
+        }
+        let beta0: f64 = heads.iter().map(|&b| b as f64).sum();
+        let sum: f64 = info.alpha.iter().sum();
+        if (sum - beta0).abs() > 1e-4 * beta0.abs().max(1.0) {
+            return Err(bad(format!(
+                "Σ alpha = {sum}, the head's biases sum to {beta0}"
+            )));
+        }
+        model.info = info;
+        Ok(model)
+    }
+
+    /// The network input of images laid out rows × cols × `channels` (dataset or decoder
+    /// order, at least the 8 measured channels).
+    pub fn input(
+        &self,
+        images: &[&[f32]],
+        rows: usize,
+        cols: usize,
+        channels: usize,
+    ) -> Result<Tensor<4>, NnError> {
+        for (i, image) in images.iter().enumerate() {
+            if channels < 8 || image.len() != rows * cols * channels {
+                return Err(NnError::Shape {
+                    what: format!("image {i}"),
+                    found: image.len(),
+                    expected: rows * cols * channels,
+                    rows,
+                    cols,
+                    channels,
+                });
+            }
+        }
+        Ok(input_tensor(
+            images,
+            rows,
+            cols,
+            channels,
+            self.variant.features(),
+            &self.device,
+        ))
+    }
+
+    /// Per pixel (row-major) the weights of evidence the mass is read from: for RoadSeg the
+    /// head's terms with α in place of the biases, for SqueezeSegV2 its one logit.
+    pub fn evidence(&self, x: Tensor<4>) -> (Vec<f64>, usize) {
+        match &self.net {
+            Network::RoadSeg(r) => {
+                let terms = r.head().terms(r.features(x));
+                let [b, c, h, w] = terms.dims();
+                let t = terms.into_data().try_to_vec::<f32>().unwrap_or_default();
+                let beta = r.head().biases();
+                let plane = h * w;
+                let mut out = vec![0.0f64; b * plane * c];
+                for s in 0..b {
+                    for j in 0..c {
+                        let shift = self.info.alpha[j] - beta[j] as f64;
+                        let src = &t[(s * c + j) * plane..][..plane];
+                        for (p, &v) in src.iter().enumerate() {
+                            out[(s * plane + p) * c + j] = v as f64 + shift;
+                        }
+                    }
+                }
+                (out, c)
+            }
+            Network::SqueezeSegV2(n) => {
+                let logits = n
+                    .forward(x)
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap_or_default();
+                (logits.into_iter().map(f64::from).collect(), 1)
+            }
+        }
+    }
+}
+
+/// The safetensors header's string metadata.
+pub fn read_metadata(path: &Path) -> Result<HashMap<String, String>, NnError> {
+    let shown = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| NnError::Io {
+        path: shown.clone(),
+        source,
+    })?;
+    let (_, meta) =
+        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| NnError::Format {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?;
+    Ok(meta.metadata().clone().unwrap_or_default())
+}
+
+impl MassSource for NetworkModel {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn masses(&self, image: &[f32], rows: usize, cols: usize, channels: usize) -> Vec<Mass> {
+        let mut out = vec![Mass::VACUOUS; rows * cols];
+        let x = match self.input(&[image], rows, cols, channels) {
+            Ok(x) => x,
+            Err(e) => {
+                log::warn!("{} network: {e}; all masses vacuous", self.name);
+                return out;
+            }
+        };
+        let (w, d) = self.evidence(x);
+        for (p, m) in out.iter_mut().enumerate() {
+            if image[p * channels + 7] > 0.5 {
+                *m = m_lr(&w[p * d..][..d]).0;
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,74 @@
+//! The optional T-Net of RoadSeg (paper §5, after PointNet): it predicts a 3 × 3 matrix from
+//! the whole scan and applies it to the Cartesian channels.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+
+/// 1 × 1 convolutions to 32, 64 and 512 channels (BatchNorm, ReLU), a max over every pixel,
+/// then linear layers to 256 and 128 (BatchNorm, ReLU) and 9: M = I + reshape(out, 3 × 3),
+/// row-major, and each pixel's (x, y, z) becomes M·(x, y, z). The last layer starts at zero,
+/// so an untrained T-Net is the identity.
+#[derive(Module, Debug)]
+pub struct TNet {
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    conv2: Conv2d,
+    bn2: BatchNorm,
+    conv3: Conv2d,
+    bn3: BatchNorm,
+    fc1: Linear,
+    bn4: BatchNorm,
+    fc2: Linear,
+    bn5: BatchNorm,
+    fc3: Linear,
+}
+
+impl TNet {
+    /// `width_divisor` divides the inner widths, as for the network around it.
+    pub fn new(width_divisor: usize, device: &Device) -> TNet {
+        let c = |n: usize| (n / width_divisor.max(1)).max(1);
+        let conv = |i, o| Conv2dConfig::new([i, o], [1, 1]).init(device);
+        let bn = |n| BatchNormConfig::new(n).init(device);
+        let mut fc3 = LinearConfig::new(c(128), 9).init(device);
+        fc3.weight = fc3.weight.map(|w| w.zeros_like());
+        fc3.bias = fc3.bias.map(|b| b.map(|b| b.zeros_like()));
+        TNet {
+            conv1: conv(3, c(32)),
+            bn1: bn(c(32)),
+            conv2: conv(c(32), c(64)),
+            bn2: bn(c(64)),
+            conv3: conv(c(64), c(512)),
+            bn3: bn(c(512)),
+            fc1: LinearConfig::new(c(512), c(256)).init(device),
+            bn4: bn(c(256)),
+            fc2: LinearConfig::new(c(256), c(128)).init(device),
+            bn5: bn(c(128)),
+            fc3,
+        }
+    }
+
+    /// The matrices M, [batch, 3, 3], for Cartesian channels `xyz` ([batch, 3, rows, columns]).
+    pub fn matrices(&self, xyz: Tensor<4>) -> Tensor<3> {
+        let [b, _, _, _] = xyz.dims();
+        let device = xyz.device();
+        let f = relu(self.bn1.forward(self.conv1.forward(xyz)));
+        let f = relu(self.bn2.forward(self.conv2.forward(f)));
+        let f = relu(self.bn3.forward(self.conv3.forward(f)));
+        let [_, c, h, w] = f.dims();
+        let global: Tensor<2> = f.reshape([b, c, h * w]).max_dim(2).reshape([b, c]);
+        let g = relu(self.bn4.forward(self.fc1.forward(global)));
+        let g = relu(self.bn5.forward(self.fc2.forward(g)));
+        let m: Tensor<3> = self.fc3.forward(g).reshape([b, 3, 3]);
+        m + Tensor::<2>::eye(3, &device).unsqueeze::<3>()
+    }
+
+    /// `xyz` ([batch, 3, rows, columns]) transformed pixel by pixel by its scan's matrix.
+    pub fn forward(&self, xyz: Tensor<4>) -> Tensor<4> {
+        let [b, c, h, w] = xyz.dims();
+        let m = self.matrices(xyz.clone());
+        m.matmul(xyz.reshape([b, c, h * w])).reshape([b, c, h, w])
+    }
+}
