@@ -57,6 +57,8 @@ pub struct Config {
     pub writers: crate::dataset::writers_config::WritersConfig,
     /// GLR point classifiers (`labeler classify`).
     pub classify: crate::evidential::glr::ClassifyConfig,
+    /// Network training (`labeler train`).
+    pub train: crate::nn::train::TrainConfig,
     /// Evidential road-grid mapper and its CAN odometry.
     pub mapper: crate::evidential::mapper::MapperConfig,
 }

@@ -23,3 +23,4 @@ pub mod platform;
 pub mod recording;
 pub mod sensor;
 pub mod sim;
+pub mod sources;

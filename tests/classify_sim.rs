@@ -5,8 +5,9 @@
 
 use labeler::dataset::npy::read_npy_f32;
 use labeler::evidential::features::{self, FeatureSet};
+use labeler::evidential::fuse_pairwise;
 use labeler::evidential::glr::GlrModel;
-use labeler::evidential::{fuse_pairwise, load_source};
+use labeler::sources::load_source;
 
 use crate::common::{labeler_in, ok_json, simulate};
 

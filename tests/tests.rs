@@ -22,6 +22,7 @@ mod pipeline_lib;
 mod python_loader;
 mod roadmap_sim;
 mod runspeed;
+mod train_net;
 
 mod dataset {
     mod concurrent;

@@ -18,7 +18,8 @@ use crate::eval::{Binary, Scores};
 use crate::evidential::features::{self, FeatureSet};
 use crate::evidential::fusion::fuse_pairwise;
 use crate::evidential::glr::{self, column_stats, GlrModel};
-use crate::evidential::{load_source, Mass, MassSource};
+use crate::evidential::{Mass, MassSource};
+use crate::sources::load_source;
 
 /// Channel indices of a labelled image.
 const VALID: usize = 7;

@@ -24,6 +24,7 @@ pub mod roadmap;
 pub mod run;
 pub mod simulate;
 pub mod split;
+pub mod train;
 
 /// Turn Velodyne drive recordings and lane-level HD maps into LiDAR road-segmentation datasets.
 ///
@@ -92,6 +93,11 @@ pub enum Command {
     /// GLR point classifiers as evidential mass sources: train, predict masses, evaluate fusions.
     #[command(subcommand)]
     Classify(classify::ClassifyCommand),
+    /// Train a network (RoadSeg and its variants, or SqueezeSegV2) on a dataset's train split,
+    /// keeping the epoch with the best validation F1 as a safetensors model for `--models`.
+    ///
+    /// Example: `labeler train out/dataset --variant roadseg-cartesian --out rc.safetensors`
+    Train(train::TrainArgs),
 }
 
 /// What every command gets besides its own arguments.
@@ -145,6 +151,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Simulate(args) => simulate::run(args, &ctx),
         Command::Config(args) => config::run(args, &ctx),
         Command::Classify(cmd) => classify::run(cmd, &ctx),
+        Command::Train(args) => train::run(args, &ctx),
     }
 }
 

@@ -14,11 +14,12 @@ use super::Ctx;
 use crate::dataset;
 use crate::error::Outcome;
 use crate::evidential::mapper::{self, GridObject};
-use crate::evidential::source::{load_source, MassSource};
+use crate::evidential::source::MassSource;
 use crate::motion;
 use crate::pipeline::{self, roadmap::MappedRotation, roadmap::RoadMapping};
 use crate::recording;
 use crate::sensor::velodyne::Scan;
+use crate::sources::load_source;
 
 /// Example: `labeler roadmap recordings/roundabout_s7.mcap --models cart.json,sph.json,int.json --out out/roadmap --png`
 ///

@@ -13,4 +13,4 @@ pub mod source;
 
 pub use fusion::{fuse_commonality, fuse_pairwise, LogCommonality};
 pub use mass::{combine, m_lr, Mass};
-pub use source::{load_source, EvidentialError, MassSource};
+pub use source::{EvidentialError, MassSource};

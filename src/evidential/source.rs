@@ -1,8 +1,6 @@
 //! Mass sources: anything that turns a decoder range image into one mass per pixel. The grid
 //! mapper only knows this trait and [`load_source`].
 
-use std::path::Path;
-
 use super::features;
 use super::glr::{GlrError, GlrModel};
 use super::mass::Mass;
@@ -17,7 +15,7 @@ pub enum EvidentialError {
     },
     #[error("{path}: not a JSON model: {message}")]
     Parse { path: String, message: String },
-    #[error("{path}: model kind {found:?}, expected one of: glr")]
+    #[error("{path}: model kind {found:?}, expected glr (JSON) or a network (safetensors)")]
     UnknownKind { path: String, found: String },
     #[error(transparent)]
     Glr(#[from] GlrError),
@@ -64,26 +62,5 @@ impl MassSource for GlrModel {
             Err(e) => log::warn!("{} classifier: {e}; all masses vacuous", self.name()),
         }
         out
-    }
-}
-
-/// Load a mass source from a model JSON file, dispatching on its "kind".
-pub fn load_source(path: &Path) -> Result<Box<dyn MassSource>, EvidentialError> {
-    let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| EvidentialError::Read {
-        path: shown.clone(),
-        source,
-    })?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| EvidentialError::Parse {
-            path: shown.clone(),
-            message: e.to_string(),
-        })?;
-    match value.get("kind").and_then(|k| k.as_str()) {
-        Some("glr") => Ok(Box::new(GlrModel::from_json(&text, &shown)?)),
-        other => Err(EvidentialError::UnknownKind {
-            path: shown,
-            found: other.unwrap_or("(none)").to_string(),
-        }),
     }
 }

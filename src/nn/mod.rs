@@ -10,6 +10,7 @@ pub mod blocks;
 pub mod model;
 pub mod roadseg;
 pub mod tnet;
+pub mod train;
 
 pub use blocks::{wrap_max_pool, wrap_pad_width, Cam, Fire, FireDeconv, Head, WrapConv};
 pub use model::{load_pytorch_weights, AlphaFrom, ModelInfo, NetworkModel, NnError};

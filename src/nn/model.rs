@@ -1,6 +1,6 @@
 //! Network model files and the networks as mass sources (paper §3).
 //!
-//! A model file is one safetensors file (schemas/roadseg_model.md): the weights under the
+//! A model file is one safetensors file (schemas/network_model.md): the weights under the
 //! PyTorch names of scripts/make_nn_fixture.py's modules (so `safetensors.torch.load_file`
 //! gives a state_dict those modules load), and string metadata: kind, version, variant, width
 //! divisor, input channels, normalisation, α and the training provenance. It is validated on
@@ -446,5 +446,152 @@ impl MassSource for NetworkModel {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::roadseg::Features;
+    use burn::tensor::Distribution;
+
+    fn image(rows: usize, cols: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) as f32) / (1u64 << 31) as f32
+        };
+        let mut img = vec![0.0f32; rows * cols * 12];
+        for px in img.chunks_exact_mut(12) {
+            if next() < 0.1 {
+                continue;
+            }
+            for (k, v) in px.iter_mut().enumerate().take(7) {
+                *v = (next() - 0.5) * [30.0, 20.0, 2.0, 255.0, 40.0, 360.0, 40.0][k];
+            }
+            px[7] = 1.0;
+        }
+        img
+    }
+
+    fn sigmoid(x: f64) -> f64 {
+        1.0 / (1.0 + (-x).exp())
+    }
+
+    /// The head read as a GLR: Σ_j w_j is the logit whatever α (Σα = Σβ), and the
+    /// plausibility of m_LR(w) is the network's probability (paper §3).
+    #[test]
+    fn masses_are_the_head_read_as_a_glr() {
+        let device = Device::flex();
+        let mut model = NetworkModel::new(
+            Variant::RoadSeg {
+                features: Features::Cartesian,
+                tnet: false,
+            },
+            4,
+            &device,
+        );
+        let (rows, cols) = (4, 24);
+        let img = image(rows, cols, 3);
+        let x = model.input(&[&img], rows, cols, 12).unwrap();
+        let Network::RoadSeg(net) = &model.net else {
+            unreachable!()
+        };
+        let logits: Vec<f32> = net.forward(x.clone()).into_data().try_to_vec().unwrap();
+        let phi_means = vec![
+            0.3, -0.2, 0.1, 0.05, -0.4, 0.2, 0.0, 0.1, 0.3, -0.1, 0.2, 0.0, 0.1, -0.3, 0.2, 0.4,
+        ];
+        for alpha_from in [AlphaFrom::Vanilla, AlphaFrom::Training] {
+            if alpha_from == AlphaFrom::Training {
+                model.set_alpha_from_means(&phi_means, AlphaFrom::Training);
+                assert_eq!(model.info.alpha.len(), 16);
+            }
+            let (w, d) = model.evidence(x.clone());
+            assert_eq!(d, 16);
+            let masses = model.masses(&img, rows, cols, 12);
+            for p in 0..rows * cols {
+                let sum: f64 = w[p * d..][..d].iter().sum();
+                assert!(
+                    (sum - logits[p] as f64).abs() < 1e-4,
+                    "{sum} vs {}",
+                    logits[p]
+                );
+                let m = masses[p];
+                if img[p * 12 + 7] > 0.5 {
+                    let want = sigmoid(logits[p] as f64);
+                    assert!(
+                        (m.plausibility_road() - want).abs() < 1e-5,
+                        "{alpha_from:?}"
+                    );
+                    assert!((m.total() - 1.0).abs() < 1e-12);
+                } else {
+                    assert_eq!(m, Mass::VACUOUS);
+                }
+            }
+        }
+        // α moves mass between {R}, {¬R} and Ω: the two choices give different masses.
+        let trained = model.masses(&img, rows, cols, 12);
+        model.set_alpha_vanilla();
+        let vanilla = model.masses(&img, rows, cols, 12);
+        assert!(trained
+            .iter()
+            .zip(&vanilla)
+            .any(|(a, b)| (a.omega - b.omega).abs() > 1e-6));
+    }
+
+    #[test]
+    fn model_files_round_trip_and_are_validated() {
+        let device = Device::flex();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let mut model = NetworkModel::new("roadseg-cartesian-tnet".parse().unwrap(), 4, &device);
+        model.info.trained_on = serde_json::json!({"dataset": "x", "scans": 3});
+        model.save(&path).unwrap();
+        let back = NetworkModel::load(&path, &device).unwrap();
+        assert_eq!(back.info, model.info);
+        let img = image(4, 24, 9);
+        assert_eq!(model.masses(&img, 4, 24, 12), back.masses(&img, 4, 24, 12));
+        // Only the file is left in the folder (written under a temporary name, renamed).
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+
+        // Weights of one variant under another's name: refused, naming the tensors.
+        let mut other = NetworkModel::new("roadseg-spherical".parse().unwrap(), 4, &device);
+        other.info = model.info.clone();
+        let bad = dir.path().join("bad.safetensors");
+        other.save(&bad).unwrap();
+        let e = NetworkModel::load(&bad, &device).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.safetensors") && e.contains("roadseg-cartesian-tnet"),
+            "{e}"
+        );
+        assert!(e.contains("missing") && e.contains("tnet."), "{e}");
+
+        // An α that does not sum to the head's biases.
+        let mut skewed = NetworkModel::new("roadseg-intensity".parse().unwrap(), 4, &device);
+        skewed.info.alpha[0] += 1.0;
+        skewed.save(&bad).unwrap();
+        let e = NetworkModel::load(&bad, &device).unwrap_err().to_string();
+        assert!(e.contains("Σ alpha"), "{e}");
+
+        // Not a model at all.
+        std::fs::write(&bad, b"{\"kind\": \"glr\"}").unwrap();
+        assert!(matches!(
+            NetworkModel::load(&bad, &device),
+            Err(NnError::Format { .. })
+        ));
+    }
+
+    #[test]
+    fn variant_names_round_trip() {
+        for v in Variant::ALL {
+            assert_eq!(v.to_string().parse::<Variant>().unwrap(), v);
+        }
+        let e = "roadseg-lidar".parse::<Variant>().unwrap_err();
+        assert!(e.contains("roadseg-cartesian-tnet"), "{e}");
+        let _ = Distribution::Default;
     }
 }

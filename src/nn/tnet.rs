@@ -72,3 +72,47 @@ impl TNet {
         m.matmul(xyz.reshape([b, c, h * w])).reshape([b, c, h, w])
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::Param;
+    use burn::tensor::{Distribution, TensorData};
+
+    fn values(t: Tensor<4>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    /// Untrained, the T-Net is the identity; with its last layer's bias set to R − I it applies
+    /// R to every pixel's (x, y, z), checked against the product written out.
+    #[test]
+    fn tnet_applies_its_matrix_to_every_pixel() {
+        let device = Device::flex();
+        let mut tnet = TNet::new(4, &device);
+        let xyz = Tensor::<4>::random([2, 3, 4, 6], Distribution::Normal(0.0, 3.0), &device);
+        let same = values(tnet.forward(xyz.clone()));
+        let x = values(xyz.clone());
+        assert!(same.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-6));
+
+        let (s, c) = 0.3f32.sin_cos();
+        let r = [c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.2];
+        let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let bias: Vec<f32> = r.iter().zip(eye).map(|(a, b)| a - b).collect();
+        tnet.fc3.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(bias, [9]),
+            &device,
+        )));
+        let got = values(tnet.forward(xyz));
+        let plane = 4 * 6;
+        for b in 0..2 {
+            for p in 0..plane {
+                let v = |k: usize| x[(b * 3 + k) * plane + p];
+                for i in 0..3 {
+                    let want: f32 = (0..3).map(|j| r[i * 3 + j] * v(j)).sum();
+                    let g = got[(b * 3 + i) * plane + p];
+                    assert!((g - want).abs() < 1e-5, "{g} vs {want}");
+                }
+            }
+        }
+    }
+}
