@@ -3,7 +3,6 @@
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
-use burn::nn::pool::MaxPool2dConfig;
 use burn::nn::{BatchNorm, BatchNormConfig, InstanceNorm, InstanceNormConfig, PaddingConfig2d};
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Tensor};
@@ -21,16 +20,37 @@ pub fn wrap_pad_width(x: Tensor<4>, p: usize) -> Tensor<4> {
     Tensor::cat(vec![left, x, right], 3)
 }
 
-/// A k × k max-pool (k odd) with row stride 1 and column stride `stride_w`: rows padded, columns
-/// wrapped, so the width becomes ⌊(w − 1) / stride_w⌋ + 1 (1800 → 900 for stride 2). Its
-/// inputs follow a ReLU, so the row padding's value (0) never wins over a real one.
+/// A k × k max-pool (k odd) with row stride 1 and column stride `stride_w` (1 or 2): rows
+/// padded, columns wrapped, so the width becomes ⌊(w − 1) / stride_w⌋ + 1 (1800 → 900 for
+/// stride 2). Its inputs follow a ReLU, so the row padding's value (0) never wins over a real
+/// one. Written as maxima of shifted views (then every other column): burn-flex 0.22's
+/// max-pool computes indices in a generic 3-D loop and took a quarter of a RoadSeg forward.
 pub fn wrap_max_pool(x: Tensor<4>, kernel: usize, stride_w: usize) -> Tensor<4> {
+    assert!(kernel % 2 == 1 && (1..=2).contains(&stride_w));
     let pad = kernel / 2;
-    MaxPool2dConfig::new([kernel, kernel])
-        .with_strides([1, stride_w])
-        .with_padding(PaddingConfig2d::Explicit(pad, 0, pad, 0))
-        .init()
-        .forward(wrap_pad_width(x, pad))
+    let [b, c, h, w] = x.dims();
+    let device = x.device();
+    let window_max = |t: Tensor<4>, dim: usize, len: usize| {
+        (1..kernel).fold(t.clone().narrow(dim, 0, len), |m, k| {
+            m.max_pair(t.clone().narrow(dim, k, len))
+        })
+    };
+    let zeros = Tensor::<4>::zeros([b, c, pad, w], &device);
+    let rows = window_max(Tensor::cat(vec![zeros.clone(), x, zeros], 2), 2, h);
+    let cols = window_max(wrap_pad_width(rows, pad), 3, w);
+    if stride_w == 1 {
+        return cols;
+    }
+    // Columns 0, 2, 4, …: pair the columns up (one more when w is odd) and keep the first.
+    let cols = if w % 2 == 1 {
+        Tensor::cat(vec![cols.clone(), cols.narrow(3, w - 1, 1)], 3)
+    } else {
+        cols
+    };
+    let half = cols.dims()[3] / 2;
+    cols.reshape([b, c, h, half, 2])
+        .narrow(4, 0, 1)
+        .reshape([b, c, h, half])
 }
 
 /// A k × k convolution (k odd) with rows zero-padded and columns wrapped: stride 1 keeps the
@@ -304,6 +324,43 @@ mod tests {
             zero_padded.forward(x).roll_dim(5, 3),
         );
         assert!(d > 1e-3, "zero padding commuted: {d}");
+    }
+
+    /// The pool against a brute-force window maximum (rows zero-padded, columns wrapped),
+    /// odd and even widths, strides 1 and 2.
+    #[test]
+    fn wrapped_max_pool_is_the_window_maximum() {
+        let device = Device::flex();
+        for (w, k, s) in [(9, 3, 2), (8, 3, 2), (10, 7, 1), (5, 3, 1)] {
+            let (b, c, h) = (1, 2, 4);
+            let x = relu(random([b, c, h, w], &device));
+            let got = values(wrap_max_pool(x.clone(), k, s));
+            let x = values(x);
+            let ow = (w - 1) / s + 1;
+            assert_eq!(got.len(), b * c * h * ow, "w {w} k {k} s {s}");
+            let p = (k / 2) as isize;
+            for ch in 0..c {
+                for r in 0..h {
+                    for j in 0..ow {
+                        let mut m = f32::NEG_INFINITY;
+                        for dr in -p..=p {
+                            for dc in -p..=p {
+                                let rr = r as isize + dr;
+                                let v = if rr < 0 || rr >= h as isize {
+                                    0.0
+                                } else {
+                                    let cc =
+                                        ((j * s) as isize + dc).rem_euclid(w as isize) as usize;
+                                    x[(ch * h + rr as usize) * w + cc]
+                                };
+                                m = m.max(v);
+                            }
+                        }
+                        assert_eq!(got[(ch * h + r) * ow + j], m, "w {w} k {k} s {s}");
+                    }
+                }
+            }
+        }
     }
 
     /// The head against its closed form: per sample and channel, (x − mean) / √(var + ε)

@@ -449,6 +449,26 @@ pub fn train(
         }
         write_text(&state_path, &serde_json::to_string_pretty(&state).unwrap())?;
         write_text(&curves, &curves_csv(&state.rows))?;
+        let png = curves.with_extension("png");
+        let img = render_curves(&state.rows).map_err(|message| TrainError::Scan {
+            path: png.display().to_string(),
+            message,
+        })?;
+        let mut bytes = Vec::new();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| TrainError::Scan {
+            path: png.display().to_string(),
+            message: e.to_string(),
+        })?;
+        crate::dataset::write_atomic(&png, |w| std::io::Write::write_all(w, &bytes)).map_err(
+            |source| TrainError::Io {
+                path: png.display().to_string(),
+                source,
+            },
+        )?;
     }
     Ok(state)
 }
@@ -461,6 +481,80 @@ fn write_text(path: &Path, text: &str) -> Result<(), TrainError> {
             source,
         }
     })
+}
+
+/// The curves as a two-panel PNG: train and validation loss, then validation precision,
+/// recall, F1 and IoU, over the epochs.
+pub fn render_curves(rows: &[EpochRow]) -> Result<image::RgbImage, String> {
+    use plotters::prelude::*;
+    crate::evidential::metrics::register_font();
+    let (w, h) = (1000u32, 800u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let err = |e: &dyn std::fmt::Display| e.to_string();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let panels = root.split_evenly((2, 1));
+        type Pick = fn(&EpochRow) -> f64;
+        let loss: [(&str, Pick); 2] = [
+            ("train loss", |r| r.train_loss),
+            ("val loss", |r| r.val_loss),
+        ];
+        let scores: [(&str, Pick); 4] = [
+            ("val precision", |r| r.val_precision),
+            ("val recall", |r| r.val_recall),
+            ("val F1", |r| r.val_f1),
+            ("val IoU", |r| r.val_iou),
+        ];
+        let x1 = rows.len().max(2) as f64;
+        for (panel, (title, series)) in panels
+            .iter()
+            .zip([("loss", &loss[..]), ("validation", &scores[..])])
+        {
+            let ys = rows
+                .iter()
+                .flat_map(|r| series.iter().map(move |(_, f)| f(r)))
+                .filter(|v| v.is_finite());
+            let y1 = ys.fold(0.0f64, f64::max).max(1e-6) * 1.05;
+            let mut chart = ChartBuilder::on(panel)
+                .caption(title, ("sans-serif", 22))
+                .margin(8)
+                .x_label_area_size(40)
+                .y_label_area_size(70)
+                .build_cartesian_2d(1.0..x1, 0.0..y1)
+                .map_err(|e| err(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc("epoch")
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 16))
+                .draw()
+                .map_err(|e| err(&e))?;
+            for (k, (label, f)) in series.iter().enumerate() {
+                let color = Palette99::pick(k).to_rgba().stroke_width(2);
+                let pts: Vec<(f64, f64)> = rows
+                    .iter()
+                    .map(|r| (r.epoch as f64, f(r)))
+                    .filter(|(_, y)| y.is_finite())
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, color))
+                    .map_err(|e| err(&e))?
+                    .label(*label)
+                    .legend(move |(lx, ly)| PathElement::new(vec![(lx, ly), (lx + 20, ly)], color));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(|e| err(&e))?;
+        }
+        root.present().map_err(|e| err(&e))?;
+    }
+    image::RgbImage::from_raw(w, h, buf).ok_or_else(|| "image buffer size".to_string())
 }
 
 pub fn curves_csv(rows: &[EpochRow]) -> String {
