@@ -3,7 +3,7 @@
 //! (forward, backward, one SGD step on one scan). The input is a scan-like image: a flat road
 //! 1.9 m below the sensor seen by 32 lasers, intensity varying by column, 5 % cells empty.
 
-use burn::optim::{GradientsParams, Optimizer, SgdConfig};
+use burn::optim::{GradientsParams, SgdConfig};
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};

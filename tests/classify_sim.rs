@@ -9,34 +9,16 @@ use labeler::evidential::fuse_pairwise;
 use labeler::evidential::glr::GlrModel;
 use labeler::sources::load_source;
 
-use crate::common::{labeler_in, ok_json, simulate};
+use crate::common::{label_short_drive, labeler_in, ok_json, simulate};
 
 #[test]
 fn fused_glr_classifiers_beat_each_variant_on_a_simulated_drive() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     simulate(dir, "7", "15s", &[]);
-    // Previews and grids are not needed here; ./labeler.toml is the config a run picks up.
-    // The drive spans about 125 m: a 50 m split buffer would leave no training scan.
-    std::fs::write(
-        dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n\n[split]\nbuffer_m = 0.0\n",
-    )
-    .unwrap();
-    let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "3m"]));
+    let (run, split) = label_short_drive(dir, "3m");
     let scans = run["scans"].as_u64().unwrap();
     assert!(scans >= 15, "{run}");
-    // Small tiles so a 15 s drive has validation scans from several places, spatially apart
-    // from training; a single tile is one spot and says little about a classifier.
-    let split = ok_json(labeler_in(dir).args([
-        "--json",
-        "split",
-        "out/dataset",
-        "--tile",
-        "10m",
-        "--val",
-        "0.3",
-    ]));
     assert!(split["val_tiles"].as_u64().unwrap() >= 3, "{split}");
     eprintln!("{scans} scans, split {split}");
 

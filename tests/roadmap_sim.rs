@@ -22,7 +22,7 @@ use labeler::sim::truth;
 use labeler::sim::{self, SimConfig};
 use serde_json::Value;
 
-use crate::common::{labeler_in, ok_json};
+use crate::common::{label_short_drive, labeler_in, ok_json};
 
 use crate::common::traffic::{lidar_to_map_xy, to_lidar, vehicle_boxes, BoxMap};
 
@@ -86,23 +86,8 @@ fn roadmap_with_trained_glr_models_clusters_the_moving_vehicles() {
         t_all.elapsed().as_secs_f64()
     );
 
-    // A short drive: a 50 m split buffer would leave no training scan.
-    fs::write(
-        dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n\n[split]\nbuffer_m = 0.0\n",
-    )
-    .unwrap();
-    let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", "2m"]));
+    let (run, split) = label_short_drive(dir, "2m");
     eprintln!("run: {run} ({:.1} s)", t_all.elapsed().as_secs_f64());
-    let split = ok_json(labeler_in(dir).args([
-        "--json",
-        "split",
-        "out/dataset",
-        "--tile",
-        "10m",
-        "--val",
-        "0.3",
-    ]));
     eprintln!("split: {split}");
     let mut models = Vec::new();
     for set in FeatureSet::ALL {

@@ -4,28 +4,14 @@
 
 use labeler::sources::load_source;
 
-use crate::common::{labeler_in, ok_json, simulate};
+use crate::common::{label_short_drive, labeler_in, ok_json, simulate};
 
 #[test]
 fn train_resume_and_use_a_roadseg_model() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     simulate(dir, "7", "10s", &[]);
-    std::fs::write(
-        dir.join("labeler.toml"),
-        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n\n[split]\nbuffer_m = 0.0\n",
-    )
-    .unwrap();
-    ok_json(labeler_in(dir).args(["--json", "run", "--every", "5m"]));
-    ok_json(labeler_in(dir).args([
-        "--json",
-        "split",
-        "out/dataset",
-        "--tile",
-        "10m",
-        "--val",
-        "0.3",
-    ]));
+    label_short_drive(dir, "5m");
     let train = |epochs: &str, resume: bool| {
         let mut c = labeler_in(dir);
         c.args([

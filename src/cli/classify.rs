@@ -140,15 +140,8 @@ fn scan_names(dataset: &Path, split: Option<&str>) -> anyhow::Result<Vec<String>
                 return Err(UsageError(format!("--split {s:?}: expected train or val")).into());
             }
             let p = dataset.join("splits").join(format!("{s}.txt"));
-            let text = std::fs::read_to_string(&p).with_context(|| {
-                format!("cannot read {} (run `labeler run` first)", p.display())
-            })?;
-            Ok(text
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .map(String::from)
-                .collect())
+            crate::dataset::split::read_split(dataset, s)
+                .with_context(|| format!("cannot read {} (run `labeler run` first)", p.display()))
         }
         None => {
             let dir = dataset.join("scans");

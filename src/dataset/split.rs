@@ -186,6 +186,18 @@ pub fn assign(scans: &[(String, f64, f64)], cfg: &SplitConfig) -> Vec<Side> {
     side
 }
 
+/// The scan names listed in `dataset/splits/SPLIT.txt` (`train`, `val` or `buffer`), blank
+/// lines skipped.
+pub fn read_split(dataset: &std::path::Path, split: &str) -> std::io::Result<Vec<String>> {
+    let text = std::fs::read_to_string(dataset.join("splits").join(format!("{split}.txt")))?;
+    Ok(text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(String::from)
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

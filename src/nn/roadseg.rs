@@ -36,17 +36,8 @@ impl Features {
     }
 
     pub fn channel_names(self) -> Vec<&'static str> {
-        const NAMES: [&str; 8] = [
-            "x_m",
-            "y_m",
-            "z_m",
-            "intensity",
-            "range_m",
-            "azimuth_deg",
-            "elevation_deg",
-            "valid",
-        ];
-        self.channels().iter().map(|&c| NAMES[c]).collect()
+        use crate::sensor::velodyne::CHANNELS;
+        self.channels().iter().map(|&c| CHANNELS[c]).collect()
     }
 
     /// Whether x, y, z are the first three input channels (what a T-Net transforms).
@@ -325,7 +316,9 @@ fn fit_width(up: Tensor<4>, skip: &Tensor<4>) -> Tensor<4> {
     }
 }
 
-/// Any of the networks, as one module (a model file holds one).
+/// Any of the networks, as one module (a model file holds one). Both variants are large and a
+/// process holds a few at most: boxing (which burn's Module derive does not take) buys nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Network {
     RoadSeg(RoadSeg),

@@ -176,17 +176,14 @@ pub fn read_scan(dataset: &Path, name: &str) -> Result<LabelledImage, TrainError
 
 /// Names listed in DATASET/splits/SPLIT.txt.
 pub fn split_names(dataset: &Path, split: &str) -> Result<Vec<String>, TrainError> {
-    let p = dataset.join("splits").join(format!("{split}.txt"));
-    let text = std::fs::read_to_string(&p).map_err(|source| TrainError::Io {
-        path: p.display().to_string(),
+    crate::dataset::split::read_split(dataset, split).map_err(|source| TrainError::Io {
+        path: dataset
+            .join("splits")
+            .join(format!("{split}.txt"))
+            .display()
+            .to_string(),
         source,
-    })?;
-    Ok(text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(String::from)
-        .collect())
+    })
 }
 
 /// The image mirrored left/right: columns reversed, y and the azimuth mirrored.

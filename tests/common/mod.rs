@@ -275,3 +275,26 @@ pub fn assert_merged_equals(whole: &Path, merged: &Path) {
         }
     }
 }
+
+/// Label a short simulated drive in `dir` for the classifier tests: `run --every EVERY` without
+/// previews, grids or bird's-eye views and with no split buffer (a 50 m buffer would leave a
+/// short drive no training scan), then `split --tile 10m --val 0.3` (validation from several
+/// places, spatially apart from training). Returns the run's and the split's JSON.
+pub fn label_short_drive(dir: &Path, every: &str) -> (Value, Value) {
+    std::fs::write(
+        dir.join("labeler.toml"),
+        "[dataset]\npreviews = false\ngrids = false\nbirdseye = false\n\n[split]\nbuffer_m = 0.0\n",
+    )
+    .unwrap();
+    let run = ok_json(labeler_in(dir).args(["--json", "run", "--every", every]));
+    let split = ok_json(labeler_in(dir).args([
+        "--json",
+        "split",
+        "out/dataset",
+        "--tile",
+        "10m",
+        "--val",
+        "0.3",
+    ]));
+    (run, split)
+}
