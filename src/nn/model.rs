@@ -453,7 +453,6 @@ impl MassSource for NetworkModel {
 mod tests {
     use super::*;
     use crate::nn::roadseg::Features;
-    use burn::tensor::Distribution;
 
     fn image(rows: usize, cols: usize, seed: u64) -> Vec<f32> {
         let mut s = seed
@@ -592,6 +591,5 @@ mod tests {
         }
         let e = "roadseg-lidar".parse::<Variant>().unwrap_err();
         assert!(e.contains("roadseg-cartesian-tnet"), "{e}");
-        let _ = Distribution::Default;
     }
 }
