@@ -79,11 +79,75 @@ fn train_resume_and_use_a_roadseg_model() {
         "val",
     ]));
     eprintln!("eval: {e}");
+    for row in e["results"].as_array().unwrap() {
+        let h = row["mean_entropy_misclassified_bits"].as_f64().unwrap();
+        assert!(h.is_finite() && h >= 0.0, "{row}");
+    }
+
+    // α re-derived from the training scans, then from decoded (unlabelled) range images:
+    // the sum of α, hence the logit, is kept; the source is recorded.
+    let vanilla =
+        labeler::nn::NetworkModel::load(&dir.join("rc.safetensors"), &burn::tensor::Device::flex())
+            .unwrap();
+    let sum0: f64 = vanilla.info.alpha.iter().sum();
+    let a = ok_json(labeler_in(dir).args([
+        "--json",
+        "classify",
+        "alpha",
+        "rc.safetensors",
+        "out/dataset",
+        "--out",
+        "rc-train.safetensors",
+    ]));
+    let alpha: Vec<f64> = a["alpha"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(alpha.len(), vanilla.info.alpha.len(), "{a}");
+    assert!(
+        (alpha.iter().sum::<f64>() - sum0).abs() < 1e-4 * sum0.abs().max(1.0),
+        "{a}"
+    );
+    assert_ne!(alpha, vanilla.info.alpha, "{a}");
+    assert_eq!(a["alpha_from"], "training", "{a}");
     let rec = std::fs::read_dir(dir.join("recordings"))
         .unwrap()
         .map(|e| e.unwrap().path())
         .find(|p| p.extension().is_some_and(|x| x == "mcap"))
         .unwrap();
+    ok_json(labeler_in(dir).args([
+        "--json",
+        "decode",
+        rec.to_str().unwrap(),
+        "--out",
+        "decoded",
+        "--format",
+        "npy",
+        "--complete-only",
+    ]));
+    let u = ok_json(labeler_in(dir).args([
+        "--json",
+        "classify",
+        "alpha",
+        "rc.safetensors",
+        "decoded",
+        "--out",
+        "rc-unlabelled.safetensors",
+    ]));
+    assert_eq!(u["alpha_from"], "unlabelled", "{u}");
+    assert!(u["images"].as_u64().unwrap() >= 50, "{u}");
+    let e3 = ok_json(labeler_in(dir).args([
+        "--json",
+        "classify",
+        "eval",
+        "out/dataset",
+        "--models",
+        "rc.safetensors,rc-train.safetensors,rc-unlabelled.safetensors",
+    ]));
+    let rows = e3["results"].as_array().unwrap();
+    assert_eq!(rows.len(), 7, "{e3}");
     let rm = ok_json(labeler_in(dir).args([
         "--json",
         "roadmap",

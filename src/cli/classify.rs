@@ -46,6 +46,34 @@ pub enum ClassifyCommand {
     ///
     /// Example: `labeler classify eval out/dataset --models c.json,s.json,i.json --split val`
     Eval(EvalArgs),
+    /// Re-derive a network model's α (Denœux's optimum) from the mean head features over the
+    /// valid pixels of range images, and write it as a new model file.
+    ///
+    /// Example: `labeler classify alpha rc.safetensors out/dataset --out rc-alpha.safetensors`
+    ///
+    /// SOURCE is a dataset (its `--split` scans) or a folder of range images written by
+    /// `labeler decode --format npy`: labels are never read, so unlabelled recordings serve.
+    /// The α source recorded in the model is `training` for a dataset's train split and
+    /// `unlabelled` otherwise. Masses change; the decision Pl > 0.5 does not (Σα is kept).
+    Alpha(AlphaArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct AlphaArgs {
+    /// Network model (.safetensors) written by `labeler train`.
+    pub model: PathBuf,
+    /// Dataset folder, or a folder of decoded range images (.npy).
+    pub source: PathBuf,
+    /// Dataset split whose scans are averaged (train, val or all); ignored for a folder of
+    /// decoded images.
+    #[arg(long, default_value = "train")]
+    pub split: String,
+    /// Model file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// When `labeler run` or `split` is rewriting the dataset, wait instead of failing.
+    #[arg(long)]
+    pub wait: bool,
 }
 
 #[derive(Debug, Args)]
@@ -124,11 +152,16 @@ pub fn run(cmd: ClassifyCommand, ctx: &Ctx) -> anyhow::Result<Outcome> {
         ClassifyCommand::Train(a) => super::lock_dataset(&a.dataset, Access::Read, a.wait)?,
         ClassifyCommand::Predict(a) => super::lock_dataset(&a.dataset, Access::Read, a.wait)?,
         ClassifyCommand::Eval(a) => super::lock_dataset(&a.dataset, Access::Read, a.wait)?,
+        ClassifyCommand::Alpha(a) if a.source.join("splits").is_dir() => {
+            super::lock_dataset(&a.source, Access::Read, a.wait)?
+        }
+        ClassifyCommand::Alpha(_) => None,
     };
     match cmd {
         ClassifyCommand::Train(a) => train(a, ctx),
         ClassifyCommand::Predict(a) => predict(a, ctx),
         ClassifyCommand::Eval(a) => eval(a, ctx),
+        ClassifyCommand::Alpha(a) => alpha(a, ctx),
     }
 }
 
@@ -524,6 +557,19 @@ pub struct FusionScore {
     pub mean_conflict: f64,
     /// Mean decomposable entropy of the (fused) masses, bits.
     pub mean_entropy_bits: f64,
+    /// Mean decomposable entropy on the misclassified points only (the paper's measure of
+    /// how well a source knows when it is wrong), bits.
+    pub mean_entropy_misclassified_bits: f64,
+}
+
+/// Running sums of one model or fusion over the scored pixels.
+#[derive(Debug, Clone, Copy, Default)]
+struct EvalAcc {
+    counts: Binary,
+    conflict: f64,
+    entropy: f64,
+    entropy_wrong: f64,
+    wrong: u64,
 }
 
 // Pixels index every model's mass vector at once.
@@ -538,7 +584,7 @@ fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
     // Subsets as bit masks, singles first, then by size.
     let mut subsets: Vec<u32> = (1u32..(1 << k)).collect();
     subsets.sort_by_key(|s| (s.count_ones(), *s));
-    type Acc = Vec<(Binary, f64, f64)>;
+    type Acc = Vec<EvalAcc>;
     let parts: Vec<anyhow::Result<Acc>> = names
         .par_iter()
         .map(|name| {
@@ -547,7 +593,7 @@ fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                 .iter()
                 .map(|m| m.masses(&img.values, img.rows, img.cols, img.channels))
                 .collect();
-            let mut acc: Acc = vec![(Binary::default(), 0.0, 0.0); subsets.len()];
+            let mut acc: Acc = vec![EvalAcc::default(); subsets.len()];
             let mut buf = Vec::with_capacity(k);
             for pix in 0..img.rows * img.cols {
                 if !img.scored(pix) {
@@ -558,27 +604,37 @@ fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                     buf.clear();
                     buf.extend((0..k).filter(|j| s & (1 << j) != 0).map(|j| per[j][pix]));
                     let (m, conflict) = fuse_pairwise(&buf);
-                    acc[si].0.add(m.plausibility_road() > 0.5, truth);
-                    acc[si].1 += conflict;
-                    acc[si].2 += m.entropy();
+                    let decided = m.plausibility_road() > 0.5;
+                    let h = m.entropy();
+                    let a = &mut acc[si];
+                    a.counts.add(decided, truth);
+                    a.conflict += conflict;
+                    a.entropy += h;
+                    if decided != truth {
+                        a.entropy_wrong += h;
+                        a.wrong += 1;
+                    }
                 }
             }
             Ok(acc)
         })
         .collect();
-    let mut total: Acc = vec![(Binary::default(), 0.0, 0.0); subsets.len()];
+    let mut total: Acc = vec![EvalAcc::default(); subsets.len()];
     for p in parts {
         for (t, x) in total.iter_mut().zip(p?) {
-            t.0.merge(&x.0);
-            t.1 += x.1;
-            t.2 += x.2;
+            t.counts.merge(&x.counts);
+            t.conflict += x.conflict;
+            t.entropy += x.entropy;
+            t.entropy_wrong += x.entropy_wrong;
+            t.wrong += x.wrong;
         }
     }
     let labels: Vec<String> = models.iter().map(|m| m.name().to_string()).collect();
     let rows: Vec<FusionScore> = subsets
         .iter()
         .zip(&total)
-        .map(|(&s, (b, c, h))| {
+        .map(|(&s, t)| {
+            let b = &t.counts;
             let points = b.tp + b.fp + b.fn_ + b.tn;
             let n = points.max(1) as f64;
             FusionScore {
@@ -588,8 +644,9 @@ fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                     .collect(),
                 scores: b.scores(),
                 points,
-                mean_conflict: c / n,
-                mean_entropy_bits: h / n,
+                mean_conflict: t.conflict / n,
+                mean_entropy_bits: t.entropy / n,
+                mean_entropy_misclassified_bits: t.entropy_wrong / t.wrong.max(1) as f64,
             }
         })
         .collect();
@@ -600,12 +657,12 @@ fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
         );
     } else {
         println!(
-            "{:<34} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9}",
-            "models", "precision", "recall", "F1", "IoU", "points", "conflict", "H bits"
+            "{:<34} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}",
+            "models", "precision", "recall", "F1", "IoU", "points", "conflict", "H bits", "H wrong"
         );
         for r in &rows {
             println!(
-                "{:<34} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>10} {:>9.4} {:>9.4}",
+                "{:<34} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>10} {:>9.4} {:>9.4} {:>9.4}",
                 r.models.join(" + "),
                 r.scores.precision,
                 r.scores.recall,
@@ -613,9 +670,69 @@ fn eval(a: EvalArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
                 r.scores.iou,
                 r.points,
                 r.mean_conflict,
-                r.mean_entropy_bits
+                r.mean_entropy_bits,
+                r.mean_entropy_misclassified_bits
             );
         }
+    }
+    Ok(Outcome::Ok)
+}
+
+fn alpha(a: AlphaArgs, ctx: &Ctx) -> anyhow::Result<Outcome> {
+    use crate::nn::{AlphaFrom as From, NetworkModel};
+    let device = burn::tensor::Device::flex();
+    let mut model = NetworkModel::load(&a.model, &device)?;
+    let dataset = a.source.join("splits").is_dir();
+    let (paths, from) = if dataset {
+        let split = (a.split != "all").then_some(a.split.as_str());
+        let names = scan_names(&a.source, split)?;
+        let paths: Vec<PathBuf> = names
+            .iter()
+            .map(|n| a.source.join("scans").join(format!("{n}.npy")))
+            .collect();
+        let from = if a.split == "train" {
+            From::Training
+        } else {
+            From::Unlabelled
+        };
+        (paths, from)
+    } else {
+        let mut paths: Vec<PathBuf> = std::fs::read_dir(&a.source)
+            .with_context(|| format!("cannot list {}", a.source.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "npy"))
+            .collect();
+        paths.sort();
+        (paths, From::Unlabelled)
+    };
+    if paths.is_empty() {
+        bail!("{}: no range images to average over", a.source.display());
+    }
+    let started = Instant::now();
+    let pixels = model.set_alpha_from_images(&paths, from)?;
+    model.info.trained_on["alpha"] = serde_json::json!({
+        "source": a.source.display().to_string(),
+        "split": dataset.then_some(&a.split),
+        "images": paths.len(),
+        "pixels": pixels,
+    });
+    model.save(&a.out)?;
+    if ctx.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "out": a.out, "images": paths.len(), "pixels": pixels,
+                "alpha": model.info.alpha, "alpha_from": model.info.alpha_from,
+            })
+        );
+    } else {
+        println!(
+            "α from {} images ({} valid pixels, {:.1} s) → {}",
+            paths.len(),
+            pixels,
+            started.elapsed().as_secs_f64(),
+            a.out.display()
+        );
     }
     Ok(Outcome::Ok)
 }

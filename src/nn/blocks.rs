@@ -1,7 +1,7 @@
 //! Convolutions with circular column padding, the Fire module, and the head whose output is
 //! read as a generalised logistic regression (paper §3).
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, InstanceNorm, InstanceNormConfig, PaddingConfig2d};
 use burn::tensor::activation::{relu, sigmoid};
@@ -84,6 +84,15 @@ impl WrapConv {
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         self.conv.forward(wrap_pad_width(x, self.pad))
+    }
+
+    /// Every output channel's bias set to `value` (a logit layer's class prior).
+    pub fn set_bias(&mut self, value: f32) {
+        if let Some(bias) = &self.conv.bias {
+            let shape = bias.val().dims();
+            let device = bias.val().device();
+            self.conv.bias = Some(Param::from_tensor(Tensor::full(shape, value, &device)));
+        }
     }
 }
 
@@ -223,9 +232,28 @@ pub struct Head {
 }
 
 impl Head {
+    /// γ starts at 1/C rather than InstanceNorm's 1: the logit sums C normalised, strongly
+    /// correlated channels, so unit γ starts logits near ±C and the loss near 3 nats, which
+    /// the first hundreds of steps spend undoing.
     pub fn new(channels: usize, device: &Device) -> Head {
-        Head {
-            norm: InstanceNormConfig::new(channels).init(device),
+        let mut norm = InstanceNormConfig::new(channels).init(device);
+        norm.gamma = Some(Param::from_tensor(Tensor::full(
+            [channels],
+            1.0 / channels as f32,
+            device,
+        )));
+        Head { norm }
+    }
+
+    /// Biases that make the initial plausibility `p` everywhere (Σβ = logit(p), shared equally):
+    /// the class prior, so training starts at the prior's entropy (Lin et al. 2017).
+    pub fn set_prior(&mut self, p: f64) {
+        let c = self.weights().len().max(1);
+        let p = p.clamp(1e-4, 1.0 - 1e-4);
+        let logit = (p / (1.0 - p)).ln() / c as f64;
+        if let Some(beta) = &self.norm.beta {
+            let device = beta.val().device();
+            self.norm.beta = Some(Param::from_tensor(Tensor::full([c], logit as f32, &device)));
         }
     }
 
@@ -259,7 +287,6 @@ impl Head {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::module::Param;
     use burn::tensor::{Distribution, TensorData};
 
     fn values(t: Tensor<4>) -> Vec<f32> {

@@ -45,6 +45,8 @@ pub enum NnError {
         variant: String,
         message: String,
     },
+    #[error("{0}: its one logit is its only weight of evidence: there is no α to optimise")]
+    NoAlpha(String),
     #[error("{what}: {found} values, expected {expected} ({rows} × {cols} × {channels})")]
     Shape {
         what: String,
@@ -216,6 +218,93 @@ impl NetworkModel {
         }
     }
 
+    /// Sums of the normalised head features φ_j = (w_j − β_j) / γ_j over the valid pixels of
+    /// one image, and their count; None for SqueezeSegV2 (no head of weights).
+    pub fn head_feature_sums(
+        &self,
+        image: &[f32],
+        rows: usize,
+        cols: usize,
+        channels: usize,
+    ) -> Result<Option<(Vec<f64>, u64)>, NnError> {
+        let Network::RoadSeg(r) = &self.net else {
+            return Ok(None);
+        };
+        let x = self.input(&[image], rows, cols, channels)?;
+        let terms = r.head().terms(r.features(x));
+        let c = terms.dims()[1];
+        let t = terms.into_data().try_to_vec::<f32>().unwrap_or_default();
+        let (gamma, beta) = (r.head().weights(), r.head().biases());
+        let plane = rows * cols;
+        let mut sums = vec![0.0f64; c];
+        let valid: Vec<usize> = (0..plane)
+            .filter(|&p| image[p * channels + 7] > 0.5)
+            .collect();
+        for (j, sum) in sums.iter_mut().enumerate() {
+            let src = &t[j * plane..][..plane];
+            let g = if gamma[j].abs() > 1e-12 {
+                gamma[j]
+            } else {
+                1e-12
+            };
+            *sum = valid.iter().map(|&p| ((src[p] - beta[j]) / g) as f64).sum();
+        }
+        Ok(Some((sums, valid.len() as u64)))
+    }
+
+    /// Denœux's optimal α from the mean head features over the valid pixels of these range
+    /// images (`labeler decode --format npy` images or a dataset's scans: labels are not
+    /// read). Returns the pixels averaged; an error for SqueezeSegV2.
+    pub fn set_alpha_from_images(
+        &mut self,
+        paths: &[std::path::PathBuf],
+        from: AlphaFrom,
+    ) -> Result<u64, NnError> {
+        let mut total: Option<(Vec<f64>, u64)> = None;
+        for p in paths {
+            let shown = p.display().to_string();
+            let (shape, values) =
+                crate::dataset::npy::read_npy_f32(p).map_err(|e| NnError::Format {
+                    path: shown.clone(),
+                    message: e.to_string(),
+                })?;
+            if shape.len() != 3 {
+                return Err(NnError::Format {
+                    path: shown,
+                    message: format!("shape {shape:?}, expected rows × cols × channels"),
+                });
+            }
+            let sums = self
+                .head_feature_sums(&values, shape[0], shape[1], shape[2])
+                .map_err(|e| NnError::Format {
+                    path: shown.clone(),
+                    message: e.to_string(),
+                })?;
+            let Some((s, n)) = sums else {
+                return Err(NnError::NoAlpha(self.name.clone()));
+            };
+            match &mut total {
+                None => total = Some((s, n)),
+                Some((t, tn)) => {
+                    for (a, b) in t.iter_mut().zip(&s) {
+                        *a += b;
+                    }
+                    *tn += n;
+                }
+            }
+        }
+        let (sums, n) = total.unwrap_or_default();
+        if n == 0 {
+            return Err(NnError::Format {
+                path: format!("{} images", paths.len()),
+                message: "no valid pixel to average the head features over".into(),
+            });
+        }
+        let means: Vec<f64> = sums.iter().map(|s| s / n as f64).collect();
+        self.set_alpha_from_means(&means, from);
+        Ok(n)
+    }
+
     /// Save atomically (temporary name, then rename), weights under PyTorch names.
     pub fn save(&self, path: &Path) -> Result<(), NnError> {
         let shown = path.display().to_string();
@@ -245,6 +334,13 @@ impl NetworkModel {
                 message: e.to_string(),
             })
             .and_then(|()| {
+                // burn-store creates the file owner-only (0600); a model is shared like the
+                // datasets it was trained on.
+                #[cfg(unix)]
+                {
+                    use std::os::unix::fs::PermissionsExt;
+                    let _ = std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o644));
+                }
                 std::fs::rename(&tmp, path).map_err(|source| NnError::Io {
                     path: shown.clone(),
                     source,
@@ -540,6 +636,64 @@ mod tests {
             .iter()
             .zip(&vanilla)
             .any(|(a, b)| (a.omega - b.omega).abs() > 1e-6));
+    }
+
+    /// InstanceNorm centres every head channel over the image, so with the prior set the
+    /// image's mean logit is exactly logit(p).
+    #[test]
+    fn the_prior_sets_the_mean_logit() {
+        let device = Device::flex();
+        let variant = Variant::RoadSeg {
+            features: Features::Cartesian,
+            tnet: false,
+        };
+        let mut net = Network::new(variant, 4, &device);
+        net.set_prior(0.12);
+        let (rows, cols) = (4, 24);
+        let img = image(rows, cols, 5);
+        let x = input_tensor(&[&img], rows, cols, 12, Features::Cartesian, &device);
+        let logits: Vec<f32> = net.forward(x).into_data().try_to_vec().unwrap();
+        let mean = logits.iter().map(|&v| v as f64).sum::<f64>() / logits.len() as f64;
+        assert!((mean - (0.12f64 / 0.88).ln()).abs() < 1e-4, "{mean}");
+    }
+
+    /// The head feature sums behind the α optimum agree with φ recovered from the evidence
+    /// (w_j − α_j) / γ_j, summed over the valid pixels by brute force.
+    #[test]
+    fn head_feature_sums_match_the_evidence() {
+        let device = Device::flex();
+        let model = NetworkModel::new(
+            Variant::RoadSeg {
+                features: Features::Cartesian,
+                tnet: false,
+            },
+            4,
+            &device,
+        );
+        let (rows, cols) = (4, 24);
+        let img = image(rows, cols, 9);
+        let (sums, n) = model
+            .head_feature_sums(&img, rows, cols, 12)
+            .unwrap()
+            .unwrap();
+        let (w, d) = model.evidence(model.input(&[&img], rows, cols, 12).unwrap());
+        let Network::RoadSeg(r) = &model.net else {
+            unreachable!()
+        };
+        let gamma = r.head().weights();
+        let valid: Vec<usize> = (0..rows * cols).filter(|p| img[p * 12 + 7] > 0.5).collect();
+        assert_eq!(n as usize, valid.len());
+        for j in 0..d {
+            let want: f64 = valid
+                .iter()
+                .map(|&p| (w[p * d + j] - model.info.alpha[j]) / gamma[j] as f64)
+                .sum();
+            assert!(
+                (sums[j] - want).abs() < 1e-3 * want.abs().max(1.0),
+                "{j}: {} vs {want}",
+                sums[j]
+            );
+        }
     }
 
     #[test]

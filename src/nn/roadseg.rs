@@ -345,6 +345,18 @@ impl Network {
             Network::SqueezeSegV2(n) => n.forward(x),
         }
     }
+
+    /// Start an untrained network at plausibility `p` (the training split's road fraction)
+    /// through the last layer's biases.
+    pub fn set_prior(&mut self, p: f64) {
+        match self {
+            Network::RoadSeg(n) => n.head.set_prior(p),
+            Network::SqueezeSegV2(n) => {
+                let p = p.clamp(1e-4, 1.0 - 1e-4);
+                n.conv14.set_bias((p / (1.0 - p)).ln() as f32)
+            }
+        }
+    }
 }
 
 /// A batch of labelled (or decoder) images, each rows × cols × `channels` interleaved as the

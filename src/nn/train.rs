@@ -233,6 +233,20 @@ fn tensor4(data: Vec<f32>, shape: [usize; 4], device: &Device) -> Tensor<4> {
     Tensor::from_data(TensorData::new(data, shape), device)
 }
 
+/// Mean soft label over the counted pixels of these scans (the class prior).
+fn road_fraction(dataset: &Path, names: &[String]) -> Result<f64, TrainError> {
+    let (mut sum, mut n) = (0.0f64, 0.0f64);
+    for name in names {
+        let img = read_scan(dataset, name)?;
+        let (t, m) = targets(&[&img.values], img.rows, img.cols, img.channels);
+        for (t, m) in t.iter().zip(&m) {
+            sum += (*t * *m) as f64;
+            n += *m as f64;
+        }
+    }
+    Ok(if n > 0.0 { sum / n } else { 0.5 })
+}
+
 /// Validation: loss and the Pl > 0.5 decision against label > 0.5 over the counted pixels.
 fn validate(
     net: &Network,
@@ -313,6 +327,9 @@ pub fn train(
         best_epoch: 0,
     };
     let mut net = Network::new(req.variant, cfg.width_divisor, &device);
+    if !req.resume {
+        net.set_prior(road_fraction(req.dataset, &train_names)?);
+    }
     if req.resume {
         let text = std::fs::read_to_string(&state_path).map_err(|source| TrainError::Io {
             path: state_path.display().to_string(),
