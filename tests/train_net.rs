@@ -117,16 +117,18 @@ fn train_resume_and_use_a_roadseg_model() {
         .map(|e| e.unwrap().path())
         .find(|p| p.extension().is_some_and(|x| x == "mcap"))
         .unwrap();
-    ok_json(labeler_in(dir).args([
-        "--json",
-        "decode",
-        rec.to_str().unwrap(),
-        "--out",
-        "decoded",
-        "--format",
-        "npy",
-        "--complete-only",
-    ]));
+    labeler_in(dir)
+        .args([
+            "decode",
+            rec.to_str().unwrap(),
+            "--out",
+            "decoded",
+            "--format",
+            "npy",
+            "--complete-only",
+        ])
+        .assert()
+        .success();
     let u = ok_json(labeler_in(dir).args([
         "--json",
         "classify",
