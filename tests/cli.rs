@@ -47,3 +47,27 @@ fn bad_config_exits_one_and_names_the_key() {
         "{err}"
     );
 }
+
+/// The CPU training recipe the README measures is a valid config of exactly those values.
+#[test]
+fn shipped_cpu_training_config_parses() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/train-cpu.toml");
+    let out = labeler()
+        .args(["--json", "config", "--config", path])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let t = &v["train"];
+    assert_eq!(t["optimizer"], "adam", "{t}");
+    assert_eq!(t["learning_rate"], 0.01, "{t}");
+    assert_eq!(t["lr_decay_epochs"], 3, "{t}");
+    assert_eq!(t["batch_size"], 2, "{t}");
+    assert_eq!(t["epochs"], 12, "{t}");
+    assert_eq!(t["width_divisor"], 4, "{t}");
+}
