@@ -7,6 +7,12 @@ use burn::nn::{BatchNorm, BatchNormConfig, InstanceNorm, InstanceNormConfig, Pad
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Tensor};
 
+/// logit(p), p kept inside [1e-4, 1 − 1e-4]: the bias that starts a logit layer at prior p.
+pub fn prior_logit(p: f64) -> f64 {
+    let p = p.clamp(1e-4, 1.0 - 1e-4);
+    (p / (1.0 - p)).ln()
+}
+
 /// `x` ([batch, channels, rows, columns]) with `p` columns added on each side, taken from the
 /// other end: the azimuth axis of a 360° scan closes on itself. At most the width.
 pub fn wrap_pad_width(x: Tensor<4>, p: usize) -> Tensor<4> {
@@ -249,8 +255,7 @@ impl Head {
     /// the class prior, so training starts at the prior's entropy (Lin et al. 2017).
     pub fn set_prior(&mut self, p: f64) {
         let c = self.weights().len().max(1);
-        let p = p.clamp(1e-4, 1.0 - 1e-4);
-        let logit = (p / (1.0 - p)).ln() / c as f64;
+        let logit = prior_logit(p) / c as f64;
         if let Some(beta) = &self.norm.beta {
             let device = beta.val().device();
             self.norm.beta = Some(Param::from_tensor(Tensor::full([c], logit as f32, &device)));

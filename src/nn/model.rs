@@ -260,40 +260,33 @@ impl NetworkModel {
         paths: &[std::path::PathBuf],
         from: AlphaFrom,
     ) -> Result<u64, NnError> {
-        let mut total: Option<(Vec<f64>, u64)> = None;
+        let Network::RoadSeg(r) = &self.net else {
+            return Err(NnError::NoAlpha(self.name.clone()));
+        };
+        let mut sums = vec![0.0f64; r.head().weights().len()];
+        let mut n = 0u64;
         for p in paths {
             let shown = p.display().to_string();
-            let (shape, values) =
-                crate::dataset::npy::read_npy_f32(p).map_err(|e| NnError::Format {
-                    path: shown.clone(),
-                    message: e.to_string(),
-                })?;
-            if shape.len() != 3 {
-                return Err(NnError::Format {
-                    path: shown,
-                    message: format!("shape {shape:?}, expected rows × cols × channels"),
-                });
-            }
-            let sums = self
-                .head_feature_sums(&values, shape[0], shape[1], shape[2])
-                .map_err(|e| NnError::Format {
-                    path: shown.clone(),
-                    message: e.to_string(),
-                })?;
-            let Some((s, n)) = sums else {
-                return Err(NnError::NoAlpha(self.name.clone()));
+            let format = |message: String| NnError::Format {
+                path: shown.clone(),
+                message,
             };
-            match &mut total {
-                None => total = Some((s, n)),
-                Some((t, tn)) => {
-                    for (a, b) in t.iter_mut().zip(&s) {
-                        *a += b;
-                    }
-                    *tn += n;
-                }
+            let (shape, values) =
+                crate::dataset::npy::read_npy_f32(p).map_err(|e| format(e.to_string()))?;
+            if shape.len() != 3 {
+                return Err(format(format!(
+                    "shape {shape:?}, expected rows × cols × channels"
+                )));
             }
+            let (s, k) = self
+                .head_feature_sums(&values, shape[0], shape[1], shape[2])
+                .map_err(|e| format(e.to_string()))?
+                .ok_or_else(|| NnError::NoAlpha(self.name.clone()))?;
+            for (a, b) in sums.iter_mut().zip(&s) {
+                *a += b;
+            }
+            n += k;
         }
-        let (sums, n) = total.unwrap_or_default();
         if n == 0 {
             return Err(NnError::Format {
                 path: format!("{} images", paths.len()),

@@ -8,7 +8,9 @@ use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::blocks::{wrap_max_pool, Cam, ConvBnRelu, Fire, FireDeconv, Head, WrapConv};
+use super::blocks::{
+    prior_logit, wrap_max_pool, Cam, ConvBnRelu, Fire, FireDeconv, Head, WrapConv,
+};
 use super::tnet::TNet;
 
 /// Which image channels a network reads (indices into the labelled image of
@@ -351,10 +353,7 @@ impl Network {
     pub fn set_prior(&mut self, p: f64) {
         match self {
             Network::RoadSeg(n) => n.head.set_prior(p),
-            Network::SqueezeSegV2(n) => {
-                let p = p.clamp(1e-4, 1.0 - 1e-4);
-                n.conv14.set_bias((p / (1.0 - p)).ln() as f32)
-            }
+            Network::SqueezeSegV2(n) => n.conv14.set_bias(prior_logit(p) as f32),
         }
     }
 }
