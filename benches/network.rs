@@ -7,6 +7,7 @@ use burn::optim::{GradientsParams, SgdConfig};
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use labeler::nn::infer::FastNet;
 use labeler::nn::roadseg::Features;
 use labeler::nn::{input_tensor, Network, Variant};
 
@@ -74,6 +75,34 @@ fn forward(c: &mut Criterion) {
     g.finish();
 }
 
+/// The inference pass that `--models` uses (src/nn/infer.rs): the same networks with their
+/// BatchNorms folded, channels innermost, convolutions as `gemm` products.
+fn forward_fast(c: &mut Criterion) {
+    let img = scan();
+    let device = Device::flex();
+    let mut g = c.benchmark_group("network_fast");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(1));
+    for variant in Variant::ALL {
+        let net = Network::new(variant, 1, &device);
+        let fast = FastNet::new(&net);
+        let picked = variant.features().channels();
+        for threads in [1, 2] {
+            let p = pool(threads);
+            g.bench_function(format!("{variant}/{threads}t"), |b| {
+                b.iter(|| {
+                    p.install(|| {
+                        fast.run(ROWS, COLS, |k, r, c| img[(r * COLS + c) * 12 + picked[k]])
+                            .values
+                            .len()
+                    })
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
 fn train_step(c: &mut Criterion) {
     let img = scan();
     let device = Device::flex().autodiff();
@@ -103,5 +132,5 @@ fn train_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, forward, train_step);
+criterion_group!(benches, forward, forward_fast, train_step);
 criterion_main!(benches);

@@ -63,8 +63,8 @@ pub fn wrap_max_pool(x: Tensor<4>, kernel: usize, stride_w: usize) -> Tensor<4> 
 /// image size, column stride 2 halves the width (rounding up).
 #[derive(Module, Debug)]
 pub struct WrapConv {
-    conv: Conv2d,
-    pad: usize,
+    pub(super) conv: Conv2d,
+    pub(super) pad: usize,
 }
 
 impl WrapConv {
@@ -106,8 +106,8 @@ impl WrapConv {
 /// convolution.
 #[derive(Module, Debug)]
 pub struct ConvBnRelu {
-    conv: WrapConv,
-    bn: BatchNorm,
+    pub(super) conv: WrapConv,
+    pub(super) bn: BatchNorm,
 }
 
 impl ConvBnRelu {
@@ -137,9 +137,9 @@ impl ConvBnRelu {
 /// out).
 #[derive(Module, Debug)]
 pub struct Fire {
-    squeeze: ConvBnRelu,
-    expand1: ConvBnRelu,
-    expand3: ConvBnRelu,
+    pub(super) squeeze: ConvBnRelu,
+    pub(super) expand1: ConvBnRelu,
+    pub(super) expand3: ConvBnRelu,
 }
 
 impl Fire {
@@ -167,11 +167,11 @@ impl Fire {
 /// the other side: the circular form of PyTorch's `padding = 1`.
 #[derive(Module, Debug)]
 pub struct FireDeconv {
-    squeeze: ConvBnRelu,
-    deconv: ConvTranspose2d,
-    deconv_bn: BatchNorm,
-    expand1: ConvBnRelu,
-    expand3: ConvBnRelu,
+    pub(super) squeeze: ConvBnRelu,
+    pub(super) deconv: ConvTranspose2d,
+    pub(super) deconv_bn: BatchNorm,
+    pub(super) expand1: ConvBnRelu,
+    pub(super) expand3: ConvBnRelu,
 }
 
 impl FireDeconv {
@@ -209,8 +209,8 @@ impl FireDeconv {
 /// BatchNorm, as in SqueezeSegV2).
 #[derive(Module, Debug)]
 pub struct Cam {
-    reduce: Conv2d,
-    expand: Conv2d,
+    pub(super) reduce: Conv2d,
+    pub(super) expand: Conv2d,
 }
 
 impl Cam {
@@ -234,7 +234,7 @@ impl Cam {
 /// weight is one term of a logistic regression, its bias one α of the paper's masses (§3).
 #[derive(Module, Debug)]
 pub struct Head {
-    norm: InstanceNorm,
+    pub(super) norm: InstanceNorm,
 }
 
 impl Head {

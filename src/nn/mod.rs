@@ -7,6 +7,7 @@
 //! output (tested).
 
 pub mod blocks;
+pub mod infer;
 pub mod model;
 pub mod roadseg;
 pub mod tnet;

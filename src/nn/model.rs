@@ -8,12 +8,14 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::OnceLock;
 
 use burn::module::Module;
 use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use super::infer::{Evidence, FastNet};
 use super::roadseg::{input_tensor, Network, Variant};
 use crate::evidential::glr::optimal_alpha;
 use crate::evidential::{m_lr, Mass, MassSource};
@@ -93,7 +95,9 @@ pub struct ModelInfo {
 pub struct NetworkModel {
     pub variant: Variant,
     pub info: ModelInfo,
-    pub net: Network,
+    net: Network,
+    /// The inference pass, built from `net` on first use.
+    fast: OnceLock<FastNet>,
     name: String,
     device: Device,
 }
@@ -187,6 +191,7 @@ impl NetworkModel {
                 labeler: env!("CARGO_PKG_VERSION").to_string(),
             },
             net,
+            fast: OnceLock::new(),
             name: variant.to_string(),
             device: device.clone(),
         };
@@ -196,6 +201,25 @@ impl NetworkModel {
 
     pub fn device(&self) -> &Device {
         &self.device
+    }
+
+    pub fn network(&self) -> &Network {
+        &self.net
+    }
+
+    pub fn into_network(self) -> Network {
+        self.net
+    }
+
+    /// Replaces the weights (a training run's best epoch).
+    pub fn set_network(&mut self, net: Network) {
+        self.net = net;
+        self.fast = OnceLock::new();
+    }
+
+    /// The inference pass of these weights (built once).
+    pub fn fast(&self) -> &FastNet {
+        self.fast.get_or_init(|| FastNet::new(&self.net))
     }
 
     /// α = the head's biases (RoadSeg); empty for SqueezeSegV2, whose one logit is its
@@ -230,26 +254,27 @@ impl NetworkModel {
         let Network::RoadSeg(r) = &self.net else {
             return Ok(None);
         };
-        let x = self.input(&[image], rows, cols, channels)?;
-        let terms = r.head().terms(r.features(x));
-        let c = terms.dims()[1];
-        let t = terms.into_data().try_to_vec::<f32>().unwrap_or_default();
+        self.check_images(&[image], rows, cols, channels)?;
+        let ev = self.run(image, rows, cols, channels);
+        let c = ev.channels;
         let (gamma, beta) = (r.head().weights(), r.head().biases());
-        let plane = rows * cols;
         let mut sums = vec![0.0f64; c];
-        let valid: Vec<usize> = (0..plane)
-            .filter(|&p| image[p * channels + 7] > 0.5)
-            .collect();
-        for (j, sum) in sums.iter_mut().enumerate() {
-            let src = &t[j * plane..][..plane];
-            let g = if gamma[j].abs() > 1e-12 {
-                gamma[j]
-            } else {
-                1e-12
-            };
-            *sum = valid.iter().map(|&p| ((src[p] - beta[j]) / g) as f64).sum();
+        let mut valid = 0u64;
+        for (p, terms) in ev.values.chunks_exact(c).enumerate() {
+            if image[p * channels + 7] <= 0.5 {
+                continue;
+            }
+            valid += 1;
+            for (j, sum) in sums.iter_mut().enumerate() {
+                let g = if gamma[j].abs() > 1e-12 {
+                    gamma[j]
+                } else {
+                    1e-12
+                };
+                *sum += ((terms[j] - beta[j]) / g) as f64;
+            }
         }
-        Ok(Some((sums, valid.len() as u64)))
+        Ok(Some((sums, valid)))
     }
 
     /// Denœux's optimal α from the mean head features over the valid pixels of these range
@@ -406,6 +431,7 @@ impl NetworkModel {
             variant,
             info: info.clone(),
             net,
+            fast: OnceLock::new(),
             name: path
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
@@ -443,6 +469,25 @@ impl NetworkModel {
         cols: usize,
         channels: usize,
     ) -> Result<Tensor<4>, NnError> {
+        self.check_images(images, rows, cols, channels)?;
+        Ok(input_tensor(
+            images,
+            rows,
+            cols,
+            channels,
+            self.variant.features(),
+            &self.device,
+        ))
+    }
+
+    /// Images laid out rows × cols × `channels` with at least the 8 measured channels.
+    fn check_images(
+        &self,
+        images: &[&[f32]],
+        rows: usize,
+        cols: usize,
+        channels: usize,
+    ) -> Result<(), NnError> {
         for (i, image) in images.iter().enumerate() {
             if channels < 8 || image.len() != rows * cols * channels {
                 return Err(NnError::Shape {
@@ -455,47 +500,47 @@ impl NetworkModel {
                 });
             }
         }
-        Ok(input_tensor(
-            images,
-            rows,
-            cols,
-            channels,
-            self.variant.features(),
-            &self.device,
-        ))
+        Ok(())
+    }
+
+    /// The inference pass on one checked image (rows × cols × `channels`).
+    fn run(&self, image: &[f32], rows: usize, cols: usize, channels: usize) -> Evidence {
+        let picked = self.variant.features().channels();
+        self.fast().run(rows, cols, |k, r, c| {
+            image[(r * cols + c) * channels + picked[k]]
+        })
     }
 
     /// Per pixel (row-major) the weights of evidence the mass is read from: for RoadSeg the
     /// head's terms with α in place of the biases, for SqueezeSegV2 its one logit.
-    pub fn evidence(&self, x: Tensor<4>) -> (Vec<f64>, usize) {
-        match &self.net {
+    pub fn evidence(
+        &self,
+        image: &[f32],
+        rows: usize,
+        cols: usize,
+        channels: usize,
+    ) -> Result<(Vec<f64>, usize), NnError> {
+        self.check_images(&[image], rows, cols, channels)?;
+        let ev = self.run(image, rows, cols, channels);
+        Ok(match &self.net {
             Network::RoadSeg(r) => {
-                let terms = r.head().terms(r.features(x));
-                let [b, c, h, w] = terms.dims();
-                let t = terms.into_data().try_to_vec::<f32>().unwrap_or_default();
-                let beta = r.head().biases();
-                let plane = h * w;
-                let mut out = vec![0.0f64; b * plane * c];
-                for s in 0..b {
-                    for j in 0..c {
-                        let shift = self.info.alpha[j] - beta[j] as f64;
-                        let src = &t[(s * c + j) * plane..][..plane];
-                        for (p, &v) in src.iter().enumerate() {
-                            out[(s * plane + p) * c + j] = v as f64 + shift;
-                        }
-                    }
-                }
+                let c = ev.channels;
+                let shift: Vec<f64> = r
+                    .head()
+                    .biases()
+                    .iter()
+                    .zip(&self.info.alpha)
+                    .map(|(b, a)| a - *b as f64)
+                    .collect();
+                let out = ev
+                    .values
+                    .chunks_exact(c)
+                    .flat_map(|t| t.iter().zip(&shift).map(|(v, s)| *v as f64 + s))
+                    .collect();
                 (out, c)
             }
-            Network::SqueezeSegV2(n) => {
-                let logits = n
-                    .forward(x)
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .unwrap_or_default();
-                (logits.into_iter().map(f64::from).collect(), 1)
-            }
-        }
+            Network::SqueezeSegV2(_) => (ev.values.into_iter().map(f64::from).collect(), 1),
+        })
     }
 }
 
@@ -521,14 +566,13 @@ impl MassSource for NetworkModel {
 
     fn masses(&self, image: &[f32], rows: usize, cols: usize, channels: usize) -> Vec<Mass> {
         let mut out = vec![Mass::VACUOUS; rows * cols];
-        let x = match self.input(&[image], rows, cols, channels) {
-            Ok(x) => x,
+        let (w, d) = match self.evidence(image, rows, cols, channels) {
+            Ok(e) => e,
             Err(e) => {
                 log::warn!("{} network: {e}; all masses vacuous", self.name);
                 return out;
             }
         };
-        let (w, d) = self.evidence(x);
         for (p, m) in out.iter_mut().enumerate() {
             if image[p * channels + 7] > 0.5 {
                 *m = m_lr(&w[p * d..][..d]).0;
@@ -586,7 +630,7 @@ mod tests {
         let (rows, cols) = (4, 24);
         let img = image(rows, cols, 3);
         let x = model.input(&[&img], rows, cols, 12).unwrap();
-        let Network::RoadSeg(net) = &model.net else {
+        let Network::RoadSeg(net) = model.network() else {
             unreachable!()
         };
         let logits: Vec<f32> = net.forward(x.clone()).into_data().try_to_vec().unwrap();
@@ -598,7 +642,7 @@ mod tests {
                 model.set_alpha_from_means(&phi_means, AlphaFrom::Training);
                 assert_eq!(model.info.alpha.len(), 16);
             }
-            let (w, d) = model.evidence(x.clone());
+            let (w, d) = model.evidence(&img, rows, cols, 12).unwrap();
             assert_eq!(d, 16);
             let masses = model.masses(&img, rows, cols, 12);
             for p in 0..rows * cols {
@@ -669,8 +713,8 @@ mod tests {
             .head_feature_sums(&img, rows, cols, 12)
             .unwrap()
             .unwrap();
-        let (w, d) = model.evidence(model.input(&[&img], rows, cols, 12).unwrap());
-        let Network::RoadSeg(r) = &model.net else {
+        let (w, d) = model.evidence(&img, rows, cols, 12).unwrap();
+        let Network::RoadSeg(r) = model.network() else {
             unreachable!()
         };
         let gamma = r.head().weights();

@@ -13,17 +13,17 @@ use burn::tensor::{Device, Tensor};
 /// so an untrained T-Net is the identity.
 #[derive(Module, Debug)]
 pub struct TNet {
-    conv1: Conv2d,
-    bn1: BatchNorm,
-    conv2: Conv2d,
-    bn2: BatchNorm,
-    conv3: Conv2d,
-    bn3: BatchNorm,
-    fc1: Linear,
-    bn4: BatchNorm,
-    fc2: Linear,
-    bn5: BatchNorm,
-    fc3: Linear,
+    pub(super) conv1: Conv2d,
+    pub(super) bn1: BatchNorm,
+    pub(super) conv2: Conv2d,
+    pub(super) bn2: BatchNorm,
+    pub(super) conv3: Conv2d,
+    pub(super) bn3: BatchNorm,
+    pub(super) fc1: Linear,
+    pub(super) bn4: BatchNorm,
+    pub(super) fc2: Linear,
+    pub(super) bn5: BatchNorm,
+    pub(super) fc3: Linear,
 }
 
 impl TNet {

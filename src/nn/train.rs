@@ -347,7 +347,7 @@ pub fn train(
                 req.variant
             )));
         }
-        net = NetworkModel::load(&ckpt, &device)?.net;
+        net = NetworkModel::load(&ckpt, &device)?.into_network();
     }
     let mut model = NetworkModel::new(req.variant, cfg.width_divisor, &inference);
     let mut sgd = SgdConfig::new()
@@ -443,7 +443,7 @@ pub fn train(
         };
         on_epoch(&row);
         state.rows.push(row);
-        model.net = valid_net;
+        model.set_network(valid_net);
         model.set_alpha_vanilla();
         model.info.trained_on = serde_json::json!({
             "dataset": req.dataset.display().to_string(),
