@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{Ctx, UsageError};
-use crate::dataset::labelled::LABELLED_CHANNELS;
+use crate::dataset::labelled::{read_labelled_image, LabelledImage as Image, P_ROAD};
 use crate::error::Outcome;
 use crate::eval::{Binary, Scores};
 use crate::evidential::features::{self, FeatureSet};
@@ -20,11 +20,6 @@ use crate::evidential::fusion::fuse_pairwise;
 use crate::evidential::glr::{self, column_stats, GlrModel};
 use crate::evidential::{Mass, MassSource};
 use crate::sources::load_source;
-
-/// Channel indices of a labelled image.
-const VALID: usize = 7;
-const P_ROAD: usize = 9;
-const IGNORE: usize = 11;
 
 #[derive(Debug, Subcommand)]
 pub enum ClassifyCommand {
@@ -195,42 +190,9 @@ fn scan_names(dataset: &Path, split: Option<&str>) -> anyhow::Result<Vec<String>
     }
 }
 
-/// A labelled scan: (rows, cols, channels, values).
-struct Image {
-    rows: usize,
-    cols: usize,
-    channels: usize,
-    values: Vec<f32>,
-}
-
-impl Image {
-    #[inline]
-    fn at(&self, pixel: usize, ch: usize) -> f32 {
-        self.values[pixel * self.channels + ch]
-    }
-    /// Pixel with a label that counts: valid and not ignored.
-    #[inline]
-    fn scored(&self, pixel: usize) -> bool {
-        self.at(pixel, VALID) > 0.0 && self.at(pixel, IGNORE) == 0.0
-    }
-}
-
+/// A labelled scan of the dataset (its errors name the file).
 fn read_scan(dataset: &Path, name: &str) -> anyhow::Result<Image> {
-    let p = dataset.join("scans").join(format!("{name}.npy"));
-    let (shape, values) = crate::dataset::npy::read_npy_f32(&p)?;
-    if shape.len() != 3 || shape[2] < LABELLED_CHANNELS.len() {
-        bail!(
-            "{}: shape {shape:?}, expected rows × cols × {} (a labelled range image)",
-            p.display(),
-            LABELLED_CHANNELS.len()
-        );
-    }
-    Ok(Image {
-        rows: shape[0],
-        cols: shape[1],
-        channels: shape[2],
-        values,
-    })
+    Ok(read_labelled_image(dataset, name)?)
 }
 
 /// Features and soft targets of the scored pixels of one scan, at most `quota` of them

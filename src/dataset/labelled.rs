@@ -18,6 +18,67 @@ pub const LABELLED_CHANNELS: [&str; 12] = [
     "ignore",
 ];
 
+/// Channel indices into [`LABELLED_CHANNELS`] that the readers of a dataset use.
+pub const VALID: usize = 7;
+pub const P_ROAD: usize = 9;
+pub const IGNORE: usize = 11;
+
+/// One labelled range image as `labeler run` stores it (`scans/NAME.npy`): rows × cols ×
+/// `channels` (at least [`LABELLED_CHANNELS`]), channels innermost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelledImage {
+    pub rows: usize,
+    pub cols: usize,
+    pub channels: usize,
+    pub values: Vec<f32>,
+}
+
+impl LabelledImage {
+    #[inline]
+    pub fn at(&self, pixel: usize, ch: usize) -> f32 {
+        self.values[pixel * self.channels + ch]
+    }
+
+    /// A pixel whose label counts: valid and not ignored.
+    #[inline]
+    pub fn scored(&self, pixel: usize) -> bool {
+        self.at(pixel, VALID) > 0.5 && self.at(pixel, IGNORE) < 0.5
+    }
+}
+
+/// A scan file that cannot be read as a labelled range image.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct ScanFileError {
+    pub path: String,
+    pub message: String,
+}
+
+/// `DATASET/scans/NAME.npy`, checked to be a labelled range image.
+pub fn read_labelled_image(
+    dataset: &std::path::Path,
+    name: &str,
+) -> Result<LabelledImage, ScanFileError> {
+    let p = dataset.join("scans").join(format!("{name}.npy"));
+    let err = |message: String| ScanFileError {
+        path: p.display().to_string(),
+        message,
+    };
+    let (shape, values) = super::npy::read_npy_f32(&p).map_err(|e| err(e.to_string()))?;
+    if shape.len() != 3 || shape[2] < LABELLED_CHANNELS.len() {
+        return Err(err(format!(
+            "shape {shape:?}, expected rows × cols × {} (a labelled range image)",
+            LABELLED_CHANNELS.len()
+        )));
+    }
+    Ok(LabelledImage {
+        rows: shape[0],
+        cols: shape[1],
+        channels: shape[2],
+        values,
+    })
+}
+
 /// One labelled scan, range image + flat points, as the pipeline produces it.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LabelledScan {

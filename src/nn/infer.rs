@@ -391,6 +391,13 @@ impl FireDeconvI {
         }
     }
 
+    /// One decoder step: this layer on `x`, cut to the skip's width, plus the skip.
+    fn up(&self, x: &Canvas, skip: &Canvas) -> Canvas {
+        let mut out = self.run(x, skip.cols);
+        add(&mut out, skip);
+        out
+    }
+
     /// Output `cols` wide: twice the input's width, then cut to the skip's `cols` (as
     /// burn's `fit_width`, after the expansions: an odd skip width drops the last column).
     fn run(&self, x: &Canvas, cols: usize) -> Canvas {
@@ -452,12 +459,6 @@ fn add(a: &mut Canvas, b: &Canvas) {
         .par_chunks_mut(4096)
         .zip(b.data.par_chunks(4096))
         .for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(a, b)| *a += b));
-}
-
-fn add_up(up: Canvas, skip: &Canvas) -> Canvas {
-    let mut up = up;
-    add(&mut up, skip);
-    up
 }
 
 struct LinearI {
@@ -654,9 +655,8 @@ impl RoadSegI {
         let f3 = f[1].run(&f[0].run(&max_pool3(&conv1, 2)));
         let f5 = f[3].run(&f[2].run(&max_pool3(&f3, 2)));
         let f9 = f[4..].iter().fold(max_pool3(&f5, 2), |x, f| f.run(&x));
-        let u10 = add_up(self.ups[0].run(&f9, f5.cols), &f5);
-        let u11 = add_up(self.ups[1].run(&u10, f3.cols), &f3);
-        add_up(self.ups[2].run(&u11, conv1.cols), &conv1)
+        let skips = [&f5, &f3, &conv1];
+        self.ups.iter().zip(skips).fold(f9, |x, (d, s)| d.up(&x, s))
     }
 }
 
@@ -774,10 +774,8 @@ impl SqueezeSegV2I {
         let f3 = self.cam3.run(f[1].run(&f[0].run(&max_pool3(&c1, 2))));
         let f5 = self.cam5.run(f[3].run(&f[2].run(&max_pool3(&f3, 2))));
         let f9 = f[4..].iter().fold(max_pool3(&f5, 2), |x, f| f.run(&x));
-        let u10 = add_up(self.ups[0].run(&f9, f5.cols), &f5);
-        let u11 = add_up(self.ups[1].run(&u10, f3.cols), &f3);
-        let u12 = add_up(self.ups[2].run(&u11, c1.cols), &c1);
-        let u13 = add_up(self.ups[3].run(&u12, skip.cols), &skip);
+        let skips = [&f5, &f3, &c1, &skip];
+        let u13 = self.ups.iter().zip(skips).fold(f9, |x, (d, s)| d.up(&x, s));
         let out = self.conv14.run(&u13);
         out.interior().map(|px| px[0]).collect()
     }

@@ -544,19 +544,41 @@ impl NetworkModel {
     }
 }
 
-/// The safetensors header's string metadata.
+/// The safetensors header's string metadata. Reads only the header (an 8-byte little-endian
+/// length, then that much JSON): the weights are read once, by burn-store.
 pub fn read_metadata(path: &Path) -> Result<HashMap<String, String>, NnError> {
+    use std::io::Read;
     let shown = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| NnError::Io {
+    let io = |source| NnError::Io {
         path: shown.clone(),
         source,
-    })?;
-    let (_, meta) =
-        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| NnError::Format {
-            path: shown.clone(),
-            message: e.to_string(),
-        })?;
-    Ok(meta.metadata().clone().unwrap_or_default())
+    };
+    let format = |message: String| NnError::Format {
+        path: shown.clone(),
+        message,
+    };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let file_len = file.metadata().map_err(io)?.len();
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len)
+        .map_err(|e| format(format!("no safetensors header length: {e}")))?;
+    let len = u64::from_le_bytes(len);
+    // safetensors caps its header at 100 MB.
+    if len > 100_000_000 || len > file_len.saturating_sub(8) {
+        return Err(format(format!(
+            "header length {len} bytes, the file holds {file_len}"
+        )));
+    }
+    let mut header = vec![0u8; len as usize];
+    file.read_exact(&mut header).map_err(io)?;
+    #[derive(Deserialize)]
+    struct Header {
+        #[serde(rename = "__metadata__", default)]
+        metadata: HashMap<String, String>,
+    }
+    let header: Header =
+        serde_json::from_slice(&header).map_err(|e| format(format!("safetensors header: {e}")))?;
+    Ok(header.metadata)
 }
 
 impl MassSource for NetworkModel {
@@ -766,6 +788,13 @@ mod tests {
         skewed.save(&bad).unwrap();
         let e = NetworkModel::load(&bad, &device).unwrap_err().to_string();
         assert!(e.contains("Σ alpha"), "{e}");
+
+        // A model cut inside its header: the metadata reader sees the short file.
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&bad, &bytes[..100]).unwrap();
+        let e = NetworkModel::load(&bad, &device).unwrap_err();
+        assert!(matches!(e, NnError::Format { .. }), "{e}");
+        assert!(e.to_string().contains("bad.safetensors"), "{e}");
 
         // Not a model at all.
         std::fs::write(&bad, b"{\"kind\": \"glr\"}").unwrap();

@@ -207,9 +207,13 @@ impl RoadSeg {
         let f9 = [&self.fire6, &self.fire7, &self.fire8, &self.fire9]
             .iter()
             .fold(wrap_max_pool(f5.clone(), 3, 2), |x, f| f.forward(x));
-        let u10 = fit_width(self.fire10.forward(f9), &f5) + f5;
-        let u11 = fit_width(self.fire11.forward(u10), &f3) + f3;
-        fit_width(self.fire12.forward(u11), &conv1) + conv1
+        [
+            (&self.fire10, f5),
+            (&self.fire11, f3),
+            (&self.fire12, conv1),
+        ]
+        .into_iter()
+        .fold(f9, |x, (deconv, skip)| up(deconv, x, skip))
     }
 
     /// One logit per pixel, [batch, 1, rows, columns].
@@ -299,23 +303,30 @@ impl SqueezeSegV2 {
         let f9 = [&self.fire6, &self.fire7, &self.fire8, &self.fire9]
             .iter()
             .fold(wrap_max_pool(f5.clone(), 3, 2), |x, f| f.forward(x));
-        let u10 = fit_width(self.fire10.forward(f9), &f5) + f5;
-        let u11 = fit_width(self.fire11.forward(u10), &f3) + f3;
-        let u12 = fit_width(self.fire12.forward(u11), &c1) + c1;
-        let u13 = fit_width(self.fire13.forward(u12), &skip) + skip;
+        let u13 = [
+            (&self.fire10, f5),
+            (&self.fire11, f3),
+            (&self.fire12, c1),
+            (&self.fire13, skip),
+        ]
+        .into_iter()
+        .fold(f9, |x, (deconv, skip)| up(deconv, x, skip));
         self.conv14.forward(self.dropout.forward(u13))
     }
 }
 
-/// An upsampled map cut to the width of the skip it is added to: a width that is odd at some
-/// level (1800 / 16 = 112.5) comes back one column wider.
-fn fit_width(up: Tensor<4>, skip: &Tensor<4>) -> Tensor<4> {
+/// One decoder step: the Fire-deconvolution of `x` cut to the width of the skip it is added
+/// to (a width that is odd at some level, 1800 / 16 = 112.5, comes back one column wider),
+/// plus the skip.
+fn up(deconv: &FireDeconv, x: Tensor<4>, skip: Tensor<4>) -> Tensor<4> {
+    let up = deconv.forward(x);
     let w = skip.dims()[3];
-    if up.dims()[3] > w {
+    let up = if up.dims()[3] > w {
         up.narrow(3, 0, w)
     } else {
         up
-    }
+    };
+    up + skip
 }
 
 /// Any of the networks, as one module (a model file holds one). Both variants are large and a

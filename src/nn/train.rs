@@ -21,12 +21,10 @@ use serde::{Deserialize, Serialize};
 
 use super::model::{NetworkModel, NnError};
 use super::roadseg::{Network, Variant};
-use crate::dataset::labelled::LABELLED_CHANNELS;
+use crate::dataset::labelled::{read_labelled_image, LabelledImage, IGNORE, VALID};
 use crate::eval::{Binary, Scores};
 
 const P_ROAD: usize = 9;
-const VALID: usize = 7;
-const IGNORE: usize = 11;
 
 /// `[train]` section: how `labeler train` trains a network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -143,34 +141,11 @@ pub fn side_files(out: &Path) -> (PathBuf, PathBuf, PathBuf) {
     )
 }
 
-/// A labelled scan as read from scans/NAME.npy.
-pub struct LabelledImage {
-    pub rows: usize,
-    pub cols: usize,
-    pub channels: usize,
-    pub values: Vec<f32>,
-}
-
+/// A labelled scan of the dataset, as a training error when it cannot be read.
 pub fn read_scan(dataset: &Path, name: &str) -> Result<LabelledImage, TrainError> {
-    let p = dataset.join("scans").join(format!("{name}.npy"));
-    let (shape, values) = crate::dataset::npy::read_npy_f32(&p).map_err(|e| TrainError::Scan {
-        path: p.display().to_string(),
-        message: e.to_string(),
-    })?;
-    if shape.len() != 3 || shape[2] < LABELLED_CHANNELS.len() {
-        return Err(TrainError::Scan {
-            path: p.display().to_string(),
-            message: format!(
-                "shape {shape:?}, expected rows × cols × {} (a labelled range image)",
-                LABELLED_CHANNELS.len()
-            ),
-        });
-    }
-    Ok(LabelledImage {
-        rows: shape[0],
-        cols: shape[1],
-        channels: shape[2],
-        values,
+    read_labelled_image(dataset, name).map_err(|e| TrainError::Scan {
+        path: e.path,
+        message: e.message,
     })
 }
 
