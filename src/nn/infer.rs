@@ -781,9 +781,10 @@ impl SqueezeSegV2I {
     }
 }
 
+/// Boxed: the layers' weight vectors are on the heap anyway, their headers are not small.
 enum Compiled {
-    RoadSeg(RoadSegI),
-    SqueezeSegV2(SqueezeSegV2I),
+    RoadSeg(Box<RoadSegI>),
+    SqueezeSegV2(Box<SqueezeSegV2I>),
 }
 
 /// What a forward pass yields per pixel (row-major): RoadSeg's head terms (`channels` per
@@ -823,8 +824,8 @@ impl FastNet {
     pub fn new(net: &Network) -> FastNet {
         FastNet {
             net: match net {
-                Network::RoadSeg(n) => Compiled::RoadSeg(RoadSegI::new(n)),
-                Network::SqueezeSegV2(n) => Compiled::SqueezeSegV2(SqueezeSegV2I::new(n)),
+                Network::RoadSeg(n) => Compiled::RoadSeg(Box::new(RoadSegI::new(n))),
+                Network::SqueezeSegV2(n) => Compiled::SqueezeSegV2(Box::new(SqueezeSegV2I::new(n))),
             },
         }
     }
