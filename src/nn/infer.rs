@@ -172,6 +172,24 @@ fn bn_affine(bn: &BatchNorm) -> (Vec<f32>, Vec<f32>) {
     (scale, shift)
 }
 
+/// A layer's per-output scale and bias with its BatchNorm (if any) folded in:
+/// BN(x·w + b) = x·(w·scale) + (b·scale + shift).
+fn fold(
+    bias: Option<&burn::module::Param<Tensor<1>>>,
+    n: usize,
+    bn: Option<&BatchNorm>,
+) -> (Vec<f32>, Vec<f32>) {
+    let bias = bias
+        .map(|b| values(b.val()))
+        .unwrap_or_else(|| vec![0.0; n]);
+    let (scale, shift) = match bn {
+        Some(bn) => bn_affine(bn),
+        None => (vec![1.0; n], vec![0.0; n]),
+    };
+    let folded = (0..n).map(|c| bias[c] * scale[c] + shift[c]).collect();
+    (scale, folded)
+}
+
 #[derive(Clone, Copy, PartialEq)]
 enum Act {
     None,
@@ -195,15 +213,7 @@ impl Conv {
         let [cout, cin, kh, kw] = conv.weight.val().dims();
         assert!(kh == kw && (kh == 1 || kh == 3), "kernel {kh} × {kw}");
         let raw = values(conv.weight.val());
-        let bias = conv
-            .bias
-            .as_ref()
-            .map(|b| values(b.val()))
-            .unwrap_or_else(|| vec![0.0; cout]);
-        let (scale, shift) = match bn {
-            Some(bn) => bn_affine(bn),
-            None => (vec![1.0; cout], vec![0.0; cout]),
-        };
+        let (scale, b) = fold(conv.bias.as_ref(), cout, bn);
         let k = kh;
         let mut w = vec![0.0f32; k * k * cin * cout];
         for co in 0..cout {
@@ -216,7 +226,6 @@ impl Conv {
                 }
             }
         }
-        let b = (0..cout).map(|c| bias[c] * scale[c] + shift[c]).collect();
         Conv {
             k,
             cin,
@@ -368,12 +377,7 @@ impl FireDeconvI {
         let [cin, cout, kh, kw] = deconv.weight.val().dims();
         assert_eq!((kh, kw), (1, 4));
         let raw = values(deconv.weight.val());
-        let bias = deconv
-            .bias
-            .as_ref()
-            .map(|b| values(b.val()))
-            .unwrap_or_else(|| vec![0.0; cout]);
-        let (scale, shift) = bn_affine(&f.deconv_bn);
+        let (scale, up_b) = fold(deconv.bias.as_ref(), cout, Some(&f.deconv_bn));
         let mut up_w = vec![0.0f32; cin * 4 * cout];
         for ci in 0..cin {
             for co in 0..cout {
@@ -385,7 +389,7 @@ impl FireDeconvI {
         FireDeconvI {
             squeeze: Conv::cbr(&f.squeeze),
             up_w,
-            up_b: (0..cout).map(|c| bias[c] * scale[c] + shift[c]).collect(),
+            up_b,
             expand1: Conv::cbr(&f.expand1),
             expand3: Conv::cbr(&f.expand3),
         }
@@ -470,27 +474,14 @@ struct LinearI {
 impl LinearI {
     fn new(l: &Linear, bn: Option<&BatchNorm>) -> LinearI {
         let [n_in, n_out] = l.weight.val().dims();
-        let raw = values(l.weight.val());
-        let bias = l
-            .bias
-            .as_ref()
-            .map(|b| values(b.val()))
-            .unwrap_or_else(|| vec![0.0; n_out]);
-        let (scale, shift) = match bn {
-            Some(bn) => bn_affine(bn),
-            None => (vec![1.0; n_out], vec![0.0; n_out]),
-        };
-        let mut w = raw;
+        let mut w = values(l.weight.val());
+        let (scale, b) = fold(l.bias.as_ref(), n_out, bn);
         for i in 0..n_in {
             for o in 0..n_out {
                 w[i * n_out + o] *= scale[o];
             }
         }
-        LinearI {
-            w,
-            b: (0..n_out).map(|o| bias[o] * scale[o] + shift[o]).collect(),
-            n_out,
-        }
+        LinearI { w, b, n_out }
     }
 
     fn run(&self, x: &[f32], relu: bool) -> Vec<f32> {
