@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::infer::{Evidence, FastNet};
 use super::roadseg::{input_tensor, Network, Variant};
+use crate::dataset::labelled::VALID;
 use crate::evidential::glr::optimal_alpha;
 use crate::evidential::{m_lr, Mass, MassSource};
 
@@ -257,21 +258,23 @@ impl NetworkModel {
         self.check_images(&[image], rows, cols, channels)?;
         let ev = self.run(image, rows, cols, channels);
         let c = ev.channels;
-        let (gamma, beta) = (r.head().weights(), r.head().biases());
+        let beta = r.head().biases();
+        // γ_j kept away from 0, so that φ_j = (w_j − β_j) / γ_j stays finite.
+        let gamma: Vec<f32> = r
+            .head()
+            .weights()
+            .iter()
+            .map(|&g| if g.abs() > 1e-12 { g } else { 1e-12 })
+            .collect();
         let mut sums = vec![0.0f64; c];
         let mut valid = 0u64;
         for (p, terms) in ev.values.chunks_exact(c).enumerate() {
-            if image[p * channels + 7] <= 0.5 {
+            if image[p * channels + VALID] <= 0.5 {
                 continue;
             }
             valid += 1;
             for (j, sum) in sums.iter_mut().enumerate() {
-                let g = if gamma[j].abs() > 1e-12 {
-                    gamma[j]
-                } else {
-                    1e-12
-                };
-                *sum += ((terms[j] - beta[j]) / g) as f64;
+                *sum += ((terms[j] - beta[j]) / gamma[j]) as f64;
             }
         }
         Ok(Some((sums, valid)))
@@ -596,7 +599,7 @@ impl MassSource for NetworkModel {
             }
         };
         for (p, m) in out.iter_mut().enumerate() {
-            if image[p * channels + 7] > 0.5 {
+            if image[p * channels + VALID] > 0.5 {
                 *m = m_lr(&w[p * d..][..d]).0;
             }
         }
